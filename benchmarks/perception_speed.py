@@ -1,7 +1,8 @@
 """Perception latency at batch 1 on 2 CPU threads: each stage in torch (eager) and onnxruntime, and the whole
 pipeline from three images to 15 angles, for the shipped configuration and the paper-faithful one.
 
-Stages: segmentation (three views, one batch of 3), HSV filter (three views), classifier (one 9-channel stack). The
+Stages: segmentation (three views, one batch of 3), HSV filter (three views), the hand crop where the policy has one
+(three 640x480 views cut around a hand-sized mask), classifier (one 9-channel stack). The
 end-to-end rate is the shipped policy's ``Policy.predict`` (onnxruntime), what the real-time loop runs. Models of the
 paper-faithful configuration (224x224, MobileNetV2 width 1.0, DeepLabV3-ResNet50) are untrained here: latency does
 not depend on the weights. Run: ``.venv/bin/python benchmarks/perception_speed.py``; writes its section of
@@ -23,6 +24,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
+from theta_sim.perception.crop import HandCrop, upscale_mask  # noqa: E402
 from theta_sim.perception.export import export_onnx  # noqa: E402
 from theta_sim.perception.hsv import RED_GLOVE_BAND  # noqa: E402
 from theta_sim.perception.models import AngleClassifier, Segmenter  # noqa: E402
@@ -41,13 +43,14 @@ def median_ms(call, repeats: int) -> float:
     return statistics.median(times)
 
 
-def stage_latencies(size: tuple[int, int], width_mult: float, segmenter: str, repeats: int) -> dict:
+def stage_latencies(size: tuple[int, int], classifier_size: tuple[int, int], width_mult: float, segmenter: str,
+                    crop: dict | None, repeats: int) -> dict:
     import onnxruntime as ort
 
     torch.set_num_threads(THREADS)
     w, h = size
     classifier, seg = AngleClassifier(width_mult).eval(), Segmenter(segmenter).eval()
-    views, images = torch.rand(1, 9, h, w), torch.rand(3, 3, h, w)
+    views, images = torch.rand(1, 9, classifier_size[1], classifier_size[0]), torch.rand(3, 3, h, w)
     options = ort.SessionOptions()
     options.intra_op_num_threads, options.inter_op_num_threads = THREADS, 1
     result = {}
@@ -62,6 +65,13 @@ def stage_latencies(size: tuple[int, int], width_mult: float, segmenter: str, re
             result[f"{name}_onnx"] = median_ms(lambda: session.run(None, feed), repeats)
     frames = [np.random.default_rng(k).integers(0, 256, (h, w, 3), dtype=np.uint8) for k in range(3)]
     result["hsv"] = median_ms(lambda: [RED_GLOVE_BAND.mask(f) for f in frames], repeats)
+    result["crop"] = 0.0
+    if crop is not None:
+        cutter = HandCrop.from_dict(crop)
+        full = [np.random.default_rng(k).integers(0, 256, (480, 640, 3), dtype=np.uint8) for k in range(3)]
+        hand = np.zeros((h, w), bool)
+        hand[h // 3:2 * h // 3, w // 3:w // 2] = True  # about a hand's share of the view
+        result["crop"] = median_ms(lambda: [cutter.cut(f, upscale_mask(hand, 640, 480)) for f in full], repeats)
     return result
 
 
@@ -78,15 +88,18 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=BENCHMARKS_MD, help="markdown file to update")
     args = parser.parse_args()
     meta = Policy(DEFAULT_POLICY).meta
-    shipped = (tuple(meta["image_size"]), meta["classifier"]["width_mult"], meta["segmenter"]["arch"])
-    configurations = {"shipped": shipped, "paper-faithful": ((224, 224), 1.0, "deeplabv3")}
+    size, crop = tuple(meta["image_size"]), meta.get("crop")
+    shipped = (size, (crop["size"],) * 2 if crop else size, meta["classifier"]["width_mult"],
+               meta["segmenter"]["arch"], crop)
+    configurations = {"shipped": shipped, "paper-faithful": ((224, 224), (224, 224), 1.0, "deeplabv3", None)}
     rows = []
-    for label, (size, width, segmenter) in configurations.items():
-        t = stage_latencies(size, width, segmenter, args.repeats)
-        torch_total = t["segmenter_torch"] + t["hsv"] + t["classifier_torch"]
-        onnx_total = t["segmenter_onnx"] + t["hsv"] + t["classifier_onnx"]
-        rows.append(f"| {label}: {size[0]}x{size[1]}, MobileNetV2 x{width:g}, {segmenter} | "
-                    f"{t['segmenter_torch']:.1f} | {t['segmenter_onnx']:.1f} | {t['hsv']:.2f} | "
+    for label, (size, classifier_size, width, segmenter, crop) in configurations.items():
+        t = stage_latencies(size, classifier_size, width, segmenter, crop, args.repeats)
+        torch_total = t["segmenter_torch"] + t["hsv"] + t["crop"] + t["classifier_torch"]
+        onnx_total = t["segmenter_onnx"] + t["hsv"] + t["crop"] + t["classifier_onnx"]
+        cut = f", hand crop {classifier_size[0]}x{classifier_size[1]}" if crop else ""
+        rows.append(f"| {label}: {size[0]}x{size[1]}{cut}, MobileNetV2 x{width:g}, {segmenter} | "
+                    f"{t['segmenter_torch']:.1f} | {t['segmenter_onnx']:.1f} | {t['hsv']:.2f} | {t['crop']:.2f} | "
                     f"{t['classifier_torch']:.1f} | {t['classifier_onnx']:.1f} | {1000 / torch_total:.1f} | "
                     f"{1000 / onnx_total:.1f} | {torch_total / onnx_total:.1f} |")
     hz, policy_size = end_to_end_hz(args.repeats)
@@ -98,12 +111,13 @@ def main() -> None:
 Median of {args.repeats} runs per stage, milliseconds. Segmentation: the three views as one batch of 3; HSV: the
 band on three views; classifier: one 9-channel stack. Rates (Hz) are of the three stages summed.
 
-| configuration | segment, torch | segment, ONNX | HSV | classify, torch | classify, ONNX | torch Hz | ONNX Hz | ONNX speed-up |
-|---|---:|---:|---:|---:|---:|---:|---:|---:|
+| configuration | segment, torch | segment, ONNX | HSV | crop | classify, torch | classify, ONNX | torch Hz | ONNX Hz | ONNX speed-up |
+|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|
 {chr(10).join(rows)}
 
 End to end, the shipped policy `{DEFAULT_POLICY}` (`Policy.predict`: three 640x480 frames resized to
-{policy_size[0]}x{policy_size[1]}, segmented, masked, stacked, classified, expected angles): **{hz:.1f} Hz**; target
+{policy_size[0]}x{policy_size[1]}, segmented, masked, cut around the hand where the policy crops, stacked, classified,
+expected angles): **{hz:.1f} Hz**; target
 30 Hz: {verdict}.
 """
     print(f"wrote {write_section('perception', body, args.out)}")

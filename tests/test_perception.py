@@ -13,7 +13,7 @@ from theta_sim.cli import main
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import bin_centres_deg
 from theta_sim.perception.bins import expected_angles, predicted_bins, softmax
-from theta_sim.perception.losses import focal_loss, inverse_frequency_weights
+from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
 from theta_sim.perception.metrics import angle_metrics, classification_metrics, confusion
 from theta_sim.perception.models import AngleClassifier, Segmenter, load_pretrained
 
@@ -56,6 +56,14 @@ def test_focal_loss_is_cross_entropy_at_gamma_zero_and_weights_scale_it():
     assert float(focal_loss(logits, bins)) < float(ce)  # down-weights the easy ones
     doubled = torch.full((15, 10), 2.0)
     assert float(focal_loss(logits, bins, doubled)) == pytest.approx(2 * float(focal_loss(logits, bins)), rel=1e-6)
+
+
+def test_the_angle_loss_is_the_expected_angles_error_in_bin_widths():
+    logits = torch.full((1, 15, 10), -1e4)
+    logits[..., 3] = 0.0  # certain of bin 3, centre 121.5
+    truth = torch.full((1, 15), 130.5)
+    assert float(expected_angle_loss(logits, truth, temperature=2.0)) == pytest.approx(1.0)  # 9 deg = one bin
+    assert float(expected_angle_loss(logits, truth - 9.0, temperature=2.0)) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_inverse_frequency_weights_favour_rare_bins():
@@ -137,6 +145,38 @@ def test_resume_continues_from_the_checkpoint(tiny_data, tiny_policy, tmp_path):
     assert main([*argv, "--epochs", "3"]) == 0  # a longer run continues where the checkpoint stopped
     history = json.loads((out / "metrics-classifier.json").read_text())
     assert [e["epoch"] for e in history] == [1, 2, 3]
+
+
+def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_data, tiny_policy, tmp_path,
+                                                                           capsys):
+    import cv2
+
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.perception.policy import Policy
+    from theta_sim.perception.train import TrainConfig, load_crop_arrays
+
+    out = tmp_path / "cropped"
+    argv = ["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
+            "--crop-masks", str(tiny_policy), "--batch", "8", "--width", "0.35", "--schedule", "cosine",
+            "--angle-loss", "1", "--augment", "--quiet"]
+    assert main([*argv, "--epochs", "2"]) == 0
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["format_version"] == 2 and meta["crop"]["size"] == 32 and meta["image_size"] == [48, 48]
+    assert (out / "segmenter.onnx").read_bytes() == (tiny_policy / "segmenter.onnx").read_bytes()
+    assert meta["segmenter"]["copied_from"] == "tiny"
+    # What training cut is exactly what the policy cuts at inference.
+    config = TrainConfig(crop_size=32, crop_masks=str(tiny_policy), max_samples=2)
+    views, masks, _, _ = load_crop_arrays([tiny_data], config, progress=False, workers=1)
+    record = load_labels(tiny_data).records[1]
+    images = {name: cv2.cvtColor(cv2.imread(str(tiny_data / rel)), cv2.COLOR_BGR2RGB)
+              for name, rel in zip(("front", "left", "right"), record.views)}
+    kept, _ = Policy(out).hand_views(images)  # the exported policy: the copied segmenter, the crop
+    assert masks is None and np.array_equal(views[1], np.concatenate(kept, axis=2).transpose(2, 0, 1))
+    capsys.readouterr()  # training's own lines
+    assert main(["evaluate", "--policy", str(out), "--data", str(tiny_data), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_samples"] == 40
+    assert main([*argv, "--epochs", "3", "--resume"]) == 2  # a cosine schedule is planned for its epochs
+    assert "cosine schedule fixes --epochs" in capsys.readouterr().err
 
 
 def test_evaluate_prints_one_json_object(tiny_data, tiny_policy, capsys):

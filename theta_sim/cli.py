@@ -224,24 +224,41 @@ def cmd_dataset_preview(args) -> None:
 
 def cmd_train(args) -> None:
     from theta_sim.perception.export import write_policy
+    from theta_sim.perception.policy import resolve_policy
     from theta_sim.perception.train import TrainConfig, load_arrays, train
 
     size = _parse_size(args.size)
     models = ("segmenter", "classifier") if args.model == "both" else (args.model,)
-    arrays = load_arrays(args.data, size, args.max_samples, progress=not args.quiet)
+    if args.crop_masks and args.model != "classifier":
+        raise ThetaSimError("--crop-masks names the segmenter for --model classifier; with --model both the "
+                            "classifier learns the masks of the segmenter trained before it")
+    crop_masks = None
+    if args.crop_masks:
+        crop_masks = args.crop_masks if Path(args.crop_masks).is_file() else str(resolve_policy(args.crop_masks))
+    elif args.crop and args.model == "both":
+        crop_masks = str(args.out / "checkpoint-segmenter.pt")
+    arrays = None
     for model in models:
+        classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
+                           "angle_loss": args.angle_loss} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
-                             max_samples=args.max_samples, pretrained=args.pretrained)
-        last = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet, arrays=arrays)
+                             max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
+                             schedule=args.schedule, **classifier_only)
+        cropping = config.crop_size is not None
+        if not cropping and arrays is None:  # whole views: one decode serves both models
+            arrays = load_arrays(args.data, size, args.max_samples, progress=not args.quiet)
+        last = train(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
+                     arrays=None if cropping else arrays)
         print(f"{model}: {json.dumps(last)}")
-    checkpoints = [args.out / f"checkpoint-{m}.pt" for m in ("classifier", "segmenter")]
+    classifier = args.out / "checkpoint-classifier.pt"
+    segmenter = Path(crop_masks) if crop_masks else args.out / "checkpoint-segmenter.pt"
     first_process = os.environ.get("RANK", "0") == "0"  # under torchrun only one process writes the policy
-    if first_process and all(path.is_file() for path in checkpoints):
+    if first_process and classifier.is_file() and segmenter.exists():
         from theta_sim.perception.hsv import RED_GLOVE_BAND
 
         band = RED_GLOVE_BAND.to_dict() if args.hsv == "red" else None
-        write_policy(args.out, *checkpoints, name=args.out.name, hsv_band=band)
+        write_policy(args.out, classifier, segmenter, name=args.out.name, hsv_band=band)
         print(f"policy written: {args.out} (evaluate it with `theta-sim evaluate --policy {args.out} --data DIR`)")
 
 
@@ -455,6 +472,23 @@ def build_parser() -> argparse.ArgumentParser:
                                "%(default)s, since synthetic operator hands are mostly not gloved in red)")
     training.add_argument("--pretrained", metavar="FILE", help="local torchvision weights to start from (the early "
                           "layers are then frozen, as in the paper)")
+    training.add_argument("--crop", type=int, metavar="N",
+                          help="classifier: cut each view to an N x N square around its segmented hand (beyond the "
+                               "paper, which feeds whole views; default: whole views at --size)")
+    training.add_argument("--crop-margin", type=float, default=1.15,
+                          help="crop box side over the hand's larger extent (default %(default)s)")
+    training.add_argument("--crop-masks", metavar="POLICY",
+                          help="--model classifier with --crop: learn the masks of this segmenter (a policy, or a "
+                               "segmenter checkpoint) as it will give them at inference; the policy ships with it "
+                               "(default: ground-truth masks; with --model both, the segmenter just trained)")
+    training.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                          help="learning rate over the run (default %(default)s, the paper's; cosine decays it to "
+                               "zero at the last epoch)")
+    training.add_argument("--angle-loss", type=float, default=0.0, metavar="W",
+                          help="classifier: add W x the expected angle's L1 error in bin widths to the focal loss "
+                               "(default %(default)s: the paper's loss alone)")
+    training.add_argument("--augment", action="store_true",
+                          help="classifier: scale and shift each input by a few per cent at random")
     training.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
     training.add_argument("--max-samples", type=int, metavar="N", help="use only the first N samples")
     training.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")

@@ -20,7 +20,7 @@ FILES = {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"}
 TOLERANCE = 1e-3  # largest |onnxruntime - torch| accepted on random inputs, in logits
 
 
-def _model_from_checkpoint(path: Path) -> tuple[torch.nn.Module, TrainConfig]:
+def model_from_checkpoint(path: Path) -> tuple[torch.nn.Module, TrainConfig]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
     except (OSError, RuntimeError) as error:
@@ -53,29 +53,50 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path: Path, input
     return difference
 
 
-def write_policy(folder: Path, classifier_checkpoint: Path, segmenter_checkpoint: Path, name: str,
+def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, name: str,
                  hsv_band: dict | None = None, card: dict | None = None) -> Path:
-    """Export both checkpoints into ``folder`` and write its policy.json; returns the folder."""
-    classifier, classifier_config = _model_from_checkpoint(classifier_checkpoint)
-    segmenter, segmenter_config = _model_from_checkpoint(segmenter_checkpoint)
-    if classifier_config.model != "classifier" or segmenter_config.model != "segmenter":
-        raise ThetaSimError("write_policy needs a classifier checkpoint and a segmenter checkpoint, in that order")
-    if classifier_config.size != segmenter_config.size:
+    """Export the classifier checkpoint into ``folder`` with a segmenter, and write its policy.json.
+
+    ``segmenter``: a segmenter checkpoint to export, or a policy folder whose segmenter.onnx is copied as it is (a
+    classifier trained on that segmenter's masks, TrainConfig.crop_masks, must ship with it)."""
+    import shutil
+
+    from theta_sim.perception.policy import read_policy_json
+
+    classifier, classifier_config = model_from_checkpoint(classifier_checkpoint)
+    if classifier_config.model != "classifier":
+        raise ThetaSimError(f"{classifier_checkpoint} is not a classifier checkpoint")
+    differences = {}
+    if Path(segmenter).is_dir():
+        source = read_policy_json(Path(segmenter))
+        segmenter_size = tuple(source["image_size"])
+        segmenter_meta = dict(source["segmenter"], copied_from=source["name"])
+        folder.mkdir(parents=True, exist_ok=True)
+        if (Path(segmenter) / source["files"]["segmenter"]).resolve() != (folder / FILES["segmenter"]).resolve():
+            shutil.copyfile(Path(segmenter) / source["files"]["segmenter"], folder / FILES["segmenter"])
+    else:
+        model, segmenter_config = model_from_checkpoint(segmenter)
+        if segmenter_config.model != "segmenter":
+            raise ThetaSimError(f"{segmenter} is not a segmenter checkpoint")
+        segmenter_size = segmenter_config.size
+        width, height = segmenter_size
+        differences["segmenter"] = export_onnx(model, torch.rand(1, 3, height, width), folder / FILES["segmenter"],
+                                               "image", "logits")
+        segmenter_meta = {"arch": segmenter_config.segmenter, "onnx_vs_torch_max_abs": differences["segmenter"]}
+    crop = classifier_config.crop
+    if crop is None and classifier_config.size != segmenter_size:
         raise ThetaSimError(f"the classifier was trained at {classifier_config.size} and the segmenter at "
-                            f"{segmenter_config.size}; a policy runs both at one size")
-    width, height = classifier_config.size
-    differences = {
-        "classifier": export_onnx(classifier, torch.rand(1, 9, height, width), folder / FILES["classifier"],
-                                  "views", "logits"),
-        "segmenter": export_onnx(segmenter, torch.rand(1, 3, height, width), folder / FILES["segmenter"],
-                                 "image", "logits"),
-    }
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "name": name, "image_size": [width, height],
-            "bin_edges_deg": [float(e) for e in bin_edges_deg()], "temperature": TEMPERATURE,
-            "hsv_band": hsv_band, "files": FILES,
+                            f"{segmenter_size}; without a crop a policy runs both at one size")
+    width, height = (crop.size, crop.size) if crop else classifier_config.size
+    differences["classifier"] = export_onnx(classifier, torch.rand(1, 9, height, width),
+                                            folder / FILES["classifier"], "views", "logits")
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION if crop else 1, "name": name,
+            "image_size": list(segmenter_size), "bin_edges_deg": [float(e) for e in bin_edges_deg()],
+            "temperature": TEMPERATURE, "hsv_band": hsv_band, **({"crop": crop.to_dict()} if crop else {}),
+            "files": FILES,
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
                            "onnx_vs_torch_max_abs": differences["classifier"]},
-            "segmenter": {"arch": segmenter_config.segmenter, "onnx_vs_torch_max_abs": differences["segmenter"]},
+            "segmenter": segmenter_meta,
             **({"card": card} if card else {})}
     write_atomic(folder / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
     return folder

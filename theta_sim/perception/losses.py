@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from theta_sim.joints import NUM_BINS
+from theta_sim.joints import NUM_BINS, bin_centres_deg, bin_edges_deg
 
 FOCAL_GAMMA = 2.0  # Lin et al. (2017)'s default; the paper names focal loss but not its gamma
 
@@ -29,3 +29,13 @@ def focal_loss(logits: torch.Tensor, bins: torch.Tensor, weights: torch.Tensor |
     if weights is not None:
         loss = loss * weights.gather(1, bins.T).T  # the weight of each sample's true bin, per joint
     return loss.mean()
+
+
+def expected_angle_loss(logits: torch.Tensor, angles: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Mean |expected angle - true angle| in bin widths, the expected angle being the one inference reports (softmax
+    at ``temperature`` over the bin centres): beyond the paper, it teaches the logits to place the angle inside its
+    bin, where the focal loss only names the bin."""
+    centres = torch.as_tensor(bin_centres_deg(), dtype=logits.dtype)
+    width = float(bin_edges_deg()[1] - bin_edges_deg()[0])
+    expected = F.softmax(logits / temperature, dim=-1) @ centres
+    return ((expected - angles).abs() / width).mean()

@@ -9,7 +9,8 @@
 The pipeline (paper, Sec. III): each view resized to the policy's size, segmented (soft mask > 0.5, then a
 morphological opening and closing), optionally HSV-filtered (the band saved with the policy), the background set to
 black, the three views stacked in CAMERA_NAMES order, classified; angles are the expected value of the softmax
-(temperature T) over the bin centres, bins its argmax.
+(temperature T) over the bin centres, bins its argmax. A policy with a ``crop`` (format version 2) cuts each view to
+a square around its hand, at the view's own resolution, before stacking (theta_sim.perception.crop).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS, bin_edges_deg
 from theta_sim.perception.bins import TEMPERATURE, expected_angles, predicted_bins
+from theta_sim.perception.crop import HandCrop, upscale_mask
 from theta_sim.perception.hsv import HsvBand
 from theta_sim.perception.views import stack_views
 from theta_sim.twin.cameras import CAMERA_NAMES
@@ -30,7 +32,8 @@ from theta_sim.twin.cameras import CAMERA_NAMES
 POLICY_DIR = Path(__file__).resolve().parents[2] / "policies"
 POLICY_JSON = "policy.json"
 FORMAT = "theta-sim-policy"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2 added the hand crop; version 1 policies (whole views) still load
+READABLE_VERSIONS = (1, 2)
 DEFAULT_POLICY = "theta-small"
 MASK_THRESHOLD = 0.5  # the paper's soft-mask threshold
 MORPHOLOGY_PX = 3
@@ -71,51 +74,44 @@ def read_policy_json(folder: Path) -> dict:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else None
         raise ThetaSimError(f"{path} is not a theta-sim policy (format {found!r})")
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READABLE_VERSIONS:
         raise ThetaSimError(f"{path}: policy format version {meta.get('format_version')!r}; this theta-sim reads "
-                            f"version {FORMAT_VERSION}")
+                            f"versions {', '.join(map(str, READABLE_VERSIONS))}")
     edges = meta.get("bin_edges_deg")
     if edges is None or not np.allclose(edges, bin_edges_deg()):
         raise ThetaSimError(f"{path}: its bins {edges} are not this theta-sim's 10 bins over [90, 180]")
     return meta
 
 
-class Policy:
-    """A loaded policy: ``predict(views)`` turns three RGB camera images into 15 joint angles."""
+def _session(path: Path, threads: int, role: str):
+    """An onnxruntime CPU session for a policy's ``role`` model; a missing or broken file is one clear error."""
+    import onnxruntime as ort
 
-    def __init__(self, name_or_path: str | Path | None = None, threads: int = 2) -> None:
-        import onnxruntime as ort
+    options = ort.SessionOptions()
+    options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
+    # trained weights leave denormal activations, which x86 computes slowly; flushing them changes no decision
+    options.add_session_config_entry("session.set_denormal_as_zero", "1")
+    # two sessions run one after the other: a session's threads spinning after its run steal the other's cores
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    try:
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime raises its own exception types for missing and broken files
+        raise ThetaSimError(f"cannot load the policy's {role} {path}: {type(error).__name__}: "
+                            f"{str(error).splitlines()[0]}") from None
 
-        self.folder = resolve_policy(name_or_path)
-        self.meta = read_policy_json(self.folder)
-        self.width, self.height = self.meta["image_size"]
-        self.temperature = float(self.meta.get("temperature", TEMPERATURE))
-        band = self.meta.get("hsv_band")
-        self.hsv_band = None if band is None else HsvBand.from_dict(band)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
-        # trained weights leave denormal activations, which x86 computes slowly; flushing them changes no decision
-        options.add_session_config_entry("session.set_denormal_as_zero", "1")
-        # two sessions run one after the other: a session's threads spinning after its run steal the other's cores
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.sessions = {}
-        for role in ("segmenter", "classifier"):
-            path = self.folder / self.meta["files"][role]
-            try:
-                self.sessions[role] = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-            except Exception as error:  # onnxruntime raises its own exception types for missing and broken files
-                raise ThetaSimError(f"cannot load the policy's {role} {path}: {type(error).__name__}: "
-                                    f"{str(error).splitlines()[0]}") from None
-        classifier = self.sessions["classifier"].get_outputs()[0].shape
-        if list(classifier[1:]) != [NUM_JOINTS, NUM_BINS]:
-            raise ThetaSimError(f"{self.folder}: the classifier outputs {classifier}, not (batch, 15, 10)")
+
+class HandSegmenter:
+    """The segmentation stage alone: an ONNX segmenter run at its size (width, height), its soft mask thresholded
+    and cleaned, then HSV-filtered when a band is given. Policies run it; training runs it to cut its inputs."""
+
+    def __init__(self, path: Path, size: tuple[int, int], hsv_band: HsvBand | None = None, threads: int = 2):
+        self.session = _session(path, threads, "segmenter")
+        self.width, self.height = size
+        self.hsv_band = hsv_band
 
     def _resize(self, image: np.ndarray) -> np.ndarray:
         import cv2
 
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise ThetaSimError(f"a view must be RGB uint8 H x W x 3, got {image.dtype} {image.shape}")
         if image.shape[:2] == (self.height, self.width):
             return image
         shrinking = image.shape[0] > self.height
@@ -123,11 +119,11 @@ class Policy:
         return cv2.resize(image, (self.width, self.height), interpolation=method)
 
     def segment(self, images: list[np.ndarray]) -> list[np.ndarray]:
-        """Hand masks (bool, policy size) of RGB images already at the policy's size, batched in one run."""
+        """Hand masks (bool, segmenter size) of RGB images already at the segmenter's size, batched in one run."""
         import cv2
 
         batch = (np.stack(images).astype(np.float32) / 255.0 - SEGMENTER_MEAN) / SEGMENTER_STD
-        logits = self.sessions["segmenter"].run(None, {"image": batch.transpose(0, 3, 1, 2).copy()})[0]
+        logits = self.session.run(None, {"image": batch.transpose(0, 3, 1, 2).copy()})[0]
         # softmax over the two classes; hand probability > 0.5 is logit(hand) > logit(background)
         soft = 1 / (1 + np.exp(logits[:, 0] - logits[:, 1]))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (MORPHOLOGY_PX, MORPHOLOGY_PX))
@@ -138,15 +134,64 @@ class Policy:
             masks.append(mask.astype(bool))
         return masks
 
-    def predict(self, views: dict[str, np.ndarray]) -> Prediction:
-        """Three RGB uint8 images by camera name (any size; resized to the policy's) -> 15 angles."""
+    def segment_views(self, views: dict[str, np.ndarray]):
+        """Three RGB uint8 views by camera name (any size) -> in CAMERA_NAMES order the views as given, the same
+        resized to the segmenter's size, and their hand masks at that size (segmented, then HSV-filtered)."""
         if not set(CAMERA_NAMES) <= set(views):
             raise ThetaSimError(f"predict needs the views {', '.join(CAMERA_NAMES)}, got {sorted(views)}")
-        images = [self._resize(views[name]) for name in CAMERA_NAMES]
+        originals = [_checked_view(name, views[name]) for name in CAMERA_NAMES]
+        images = [self._resize(view) for view in originals]
         masks = self.segment(images)
         if self.hsv_band is not None:
             masks = [mask & self.hsv_band.mask(image) for mask, image in zip(masks, images)]
-        kept = [np.where(mask[..., None], image, 0).astype(np.uint8) for mask, image in zip(masks, images)]
-        logits = self.sessions["classifier"].run(None, {"views": stack_views(kept)[None]})[0][0]
+        return originals, images, masks
+
+
+class Policy:
+    """A loaded policy: ``predict(views)`` turns three RGB camera images into 15 joint angles."""
+
+    def __init__(self, name_or_path: str | Path | None = None, threads: int = 2) -> None:
+        self.folder = resolve_policy(name_or_path)
+        self.meta = read_policy_json(self.folder)
+        self.width, self.height = self.meta["image_size"]
+        self.temperature = float(self.meta.get("temperature", TEMPERATURE))
+        band = self.meta.get("hsv_band")
+        crop = self.meta.get("crop")
+        self.crop = None if crop is None else HandCrop.from_dict(crop)
+        files = self.meta["files"]
+        self.segmenter = HandSegmenter(self.folder / files["segmenter"], (self.width, self.height),
+                                       None if band is None else HsvBand.from_dict(band), threads)
+        self.classifier = _session(self.folder / files["classifier"], threads, "classifier")
+        classifier = self.classifier.get_outputs()[0].shape
+        if list(classifier[1:]) != [NUM_JOINTS, NUM_BINS]:
+            raise ThetaSimError(f"{self.folder}: the classifier outputs {classifier}, not (batch, 15, 10)")
+
+    def hand_views(self, views: dict[str, np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """What the classifier sees of three views: per view in CAMERA_NAMES order the masked (and, with a crop,
+        cut) RGB uint8 image, and the hand mask at the policy's size."""
+        originals, images, masks = self.segmenter.segment_views(views)
+        return classifier_views(originals, images, masks, self.crop), masks
+
+    def predict(self, views: dict[str, np.ndarray]) -> Prediction:
+        """Three RGB uint8 images by camera name (any size; resized to the policy's) -> 15 angles."""
+        kept, masks = self.hand_views(views)
+        logits = self.classifier.run(None, {"views": stack_views(kept)[None]})[0][0]
         return Prediction(expected_angles(logits, self.temperature), predicted_bins(logits), logits,
                           dict(zip(CAMERA_NAMES, masks)))
+
+
+def _checked_view(name: str, image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ThetaSimError(f"the {name} view must be RGB uint8 H x W x 3, got {image.dtype} {image.shape}")
+    return image
+
+
+def classifier_views(originals: list[np.ndarray], resized: list[np.ndarray], masks: list[np.ndarray],
+                     crop: HandCrop | None) -> list[np.ndarray]:
+    """The classifier's three inputs from the views (``originals``, any size), the same resized to the segmenter's
+    size and their masks at that size: without a crop the resized views with the background black, with one each
+    original view cut around its hand (the mask scaled up to it). Training builds its inputs with this too."""
+    if crop is None:
+        return [np.where(mask[..., None], image, 0).astype(np.uint8) for mask, image in zip(masks, resized)]
+    return [crop.cut(view, upscale_mask(mask, view.shape[1], view.shape[0])) for mask, view in zip(masks, originals)]

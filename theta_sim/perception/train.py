@@ -7,8 +7,11 @@ tenth sample by a hash of its id, so the split does not depend on the order or n
 NCCL on GPUs) each process trains on its share of every batch's samples and DDP averages the gradients, so the
 replicas stay identical.
 
-The classifier sees the ground-truth-masked views (hand pixels kept, the rest black), which is what the policy's
-segmenter produces at inference; the segmenter learns those masks from the plain views.
+The classifier sees masked views (hand pixels kept, the rest black): by default the ground-truth masks, which is what
+the policy's segmenter aims for at inference; with ``crop_masks`` the masks of a trained policy's segmenter, exactly
+as that segmenter will give them at inference, so the classifier learns the masks it will really be fed. With
+``crop_size`` each view is cut around its hand first (theta_sim.perception.crop), by the same code the policy runs.
+The segmenter learns the ground-truth masks from the plain views.
 """
 
 from __future__ import annotations
@@ -28,10 +31,13 @@ from tqdm import tqdm
 from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import angle_to_bin
-from theta_sim.perception.losses import focal_loss, inverse_frequency_weights
+from theta_sim.perception.bins import TEMPERATURE
+from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
 from theta_sim.perception.models import SEGMENTER_MEAN, SEGMENTER_STD, AngleClassifier, Segmenter
+from theta_sim.twin.cameras import CAMERA_NAMES
 
 MODELS = ("classifier", "segmenter")
+SCHEDULES = ("constant", "cosine")
 VALIDATION_EVERY = 10  # one sample in ten, by id hash, is the validation split
 
 
@@ -47,12 +53,31 @@ class TrainConfig:
     seed: int = 0
     max_samples: int | None = None  # use only the first N training samples (quick runs)
     pretrained: str | None = None  # a local torchvision state-dict file
+    crop_size: int | None = None  # classifier: cut each view around its hand to this square (None: whole views)
+    crop_margin: float = 1.15
+    crop_masks: str | None = None  # classifier: the segmenter (policy folder or checkpoint) masking the training
+    # views as it will at inference (None: ground-truth masks)
+    schedule: str = "constant"  # learning rate over the run: constant (the paper's) or cosine decay to zero
+    angle_loss: float = 0.0  # weight of the expected-angle L1 term (in bin widths) added to the focal loss
+    augment: bool = False  # classifier: random scale and shift of each input, a few per cent
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ThetaSimError(f"unknown model {self.model!r}; choose {' or '.join(MODELS)}")
         if self.epochs < 1 or self.batch < 1 or not self.lr > 0:
             raise ThetaSimError("epochs and batch must be >= 1 and lr > 0")
+        if self.schedule not in SCHEDULES:
+            raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
+        if self.angle_loss < 0:
+            raise ThetaSimError(f"angle_loss must be >= 0, not {self.angle_loss}")
+        if self.crop_masks is not None and self.crop_size is None:
+            raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
+
+    @property
+    def crop(self):
+        from theta_sim.perception.crop import HandCrop
+
+        return None if self.crop_size is None else HandCrop(self.crop_size, self.crop_margin)
 
 
 @dataclass
@@ -85,6 +110,113 @@ def load_arrays(roots: list[Path], size: tuple[int, int], max_samples: int | Non
     return views, masks, angles, validation
 
 
+_worker_segmenter = None  # per worker process of load_crop_arrays: the HandSegmenter that masks the views
+
+
+def _init_crop_worker(segmenter: tuple | None) -> None:
+    global _worker_segmenter
+    torch.set_num_threads(1)
+    if segmenter is not None:
+        from theta_sim.perception.hsv import HsvBand
+        from theta_sim.perception.policy import HandSegmenter
+
+        path, size, band = segmenter
+        _worker_segmenter = HandSegmenter(Path(path), size, None if band is None else HsvBand.from_dict(band), 1)
+
+
+def crop_segmenter(crop_masks: str | None) -> tuple | None:
+    """(ONNX file, size, HSV band) of the segmenter named by TrainConfig.crop_masks: a policy folder's, or a
+    segmenter checkpoint exported next to itself; None for ground-truth masks."""
+    from theta_sim.perception.policy import read_policy_json
+
+    if crop_masks is None:
+        return None
+    source = Path(crop_masks)
+    if source.is_dir():
+        meta = read_policy_json(source)
+        return str(source / meta["files"]["segmenter"]), tuple(meta["image_size"]), meta.get("hsv_band")
+    from theta_sim.perception.export import export_onnx, model_from_checkpoint
+
+    model, config = model_from_checkpoint(source)
+    if config.model != "segmenter":
+        raise ThetaSimError(f"{source} is not a segmenter checkpoint (it holds a {config.model})")
+    width, height = config.size
+    onnx = source.with_suffix(".onnx")
+    export_onnx(model, torch.rand(1, 3, height, width), onnx, "image", "logits")
+    return str(onnx), config.size, None
+
+
+def _crop_sample(task) -> np.ndarray:
+    """(9, size, size) uint8: one sample's three views masked and cut around the hand, as a policy would feed them."""
+    import cv2
+
+    from theta_sim.perception.crop import HandCrop
+    from theta_sim.perception.policy import classifier_views
+
+    root, views, masks, crop = task
+    crop = HandCrop.from_dict(crop)
+    originals = []
+    for relative in views:
+        image = cv2.imread(str(root / relative), cv2.IMREAD_COLOR)
+        if image is None:
+            raise ThetaSimError(f"{root / relative}: missing or unreadable image")
+        originals.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+    if _worker_segmenter is None:
+        truth = []
+        for relative in masks:
+            mask = cv2.imread(str(root / relative), cv2.IMREAD_GRAYSCALE)
+            if mask is None:
+                raise ThetaSimError(f"{root / relative}: missing or unreadable mask")
+            truth.append(mask > 127)
+        cut = [crop.cut(view, mask) for view, mask in zip(originals, truth)]
+    else:
+        cut = classifier_views(*_worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals))), crop)
+    return np.concatenate(cut, axis=2).transpose(2, 0, 1)
+
+
+def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = True, workers: int | None = None,
+                     cache: Path | None = None):
+    """load_arrays for a cropping classifier: views (N, 9, size, size) uint8 already masked and cut (no masks:
+    None), angles and the validation flags. ``workers`` processes read and cut (default: the CPU count). With
+    ``cache`` (a folder) the cut views are kept in a .npy file named by what made them (roots, crop, segmenter),
+    so a resumed run does not cut them again."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from theta_sim.dataset.labels import load_labels
+
+    crop = config.crop.to_dict()
+    tasks, angles, validation = [], [], []
+    for root in map(Path, roots):
+        for record in load_labels(root).records:
+            tasks.append((root, record.views, record.masks, crop))
+            angles.append(record.angles)
+            validation.append(_is_validation(record.sample_id, root))
+    count = len(tasks) if config.max_samples is None else min(len(tasks), config.max_samples)
+    angles, validation = np.array(angles[:count], np.float32), np.array(validation[:count], bool)
+    cached = None
+    if cache is not None:
+        source = Path(config.crop_masks) if config.crop_masks else None
+        stamp = None if source is None or source.is_dir() else [source.stat().st_size, source.stat().st_mtime_ns]
+        key = json.dumps([[str(Path(r).resolve()) for r in roots], count, crop, config.crop_masks, stamp])
+        cached = Path(cache) / f"crops-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
+        if cached.is_file():
+            return np.load(cached), None, angles, validation
+    views = np.empty((count, 9, config.crop_size, config.crop_size), np.uint8)
+    workers = workers or os.cpu_count() or 1
+    segmenter = crop_segmenter(config.crop_masks)
+    with ProcessPoolExecutor(workers, initializer=_init_crop_worker, initargs=(segmenter,)) as pool:
+        results = pool.map(_crop_sample, tasks[:count], chunksize=32)
+        for i, cut in enumerate(tqdm(results, total=count, desc="cutting hands", unit="sample",
+                                     disable=not progress)):
+            views[i] = cut
+    if cached is not None:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        partial = cached.with_suffix(f".{os.getpid()}.partial.npy")  # DDP ranks each write their own
+        np.save(partial, views)
+        partial.replace(cached)
+    return views, None, angles, validation
+
+
 def build_model(config: TrainConfig) -> nn.Module:
     """The untrained network a config describes (training and export build it the same way)."""
     return AngleClassifier(config.width_mult) if config.model == "classifier" else Segmenter(config.segmenter)
@@ -112,10 +244,29 @@ def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
     return (images - mean) / std, masks.reshape(b * 3, h, w).long()
 
 
-def _classifier_batch(views: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-    """Ground-truth-masked views in stack_views' layout: hand pixels kept, the rest black, in [0, 1]."""
+def _classifier_batch(views: torch.Tensor, masks: torch.Tensor | None) -> torch.Tensor:
+    """Masked views in stack_views' layout: hand pixels kept, the rest black, in [0, 1]. ``masks`` None: the views
+    are masked already (load_crop_arrays)."""
+    if masks is None:
+        return views.float() / 255
     keep = masks.repeat_interleave(3, dim=1)
     return views.float() * keep / 255
+
+
+AUGMENT_SCALE, AUGMENT_SHIFT = 0.08, 0.05  # +-8 % size, +-5 % of the side: about the crop box's jitter between
+# the ground-truth and a segmenter's masks
+
+
+def _augment(batch: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Each sample's three views scaled and shifted together by a random few per cent (black comes in at edges)."""
+    n = batch.shape[0]
+    scale = 1 + (torch.rand(n, generator=generator) * 2 - 1) * AUGMENT_SCALE
+    shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * AUGMENT_SHIFT * 2  # normalised coords span 2
+    theta = torch.zeros(n, 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
+    theta[:, :, 2] = shift
+    grid = nn.functional.affine_grid(theta, list(batch.shape), align_corners=False)
+    return nn.functional.grid_sample(batch, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
 
 
 def _distributed() -> tuple[int, int]:
@@ -135,8 +286,10 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     checkpoint_path = out / f"checkpoint-{config.model}.pt"
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
-    views, masks, angles, validation = arrays if arrays is not None else \
-        load_arrays(roots, config.size, config.max_samples, progress and rank == 0)
+    if arrays is None:
+        arrays = load_crop_arrays(roots, config, progress and rank == 0, cache=out) if config.crop_size else \
+            load_arrays(roots, config.size, config.max_samples, progress and rank == 0)
+    views, masks, angles, validation = arrays
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
@@ -147,29 +300,38 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     history, start = History(), 0
     if resume and checkpoint_path.is_file():
         state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        # More epochs may follow (the learning rate is constant, so a longer run is the same run continued); any
-        # other change of settings would mix two trainings in one model.
-        if {**state["config"], "epochs": None} != {**asdict(config), "epochs": None}:
-            raise ThetaSimError(f"{checkpoint_path} was trained with other settings; resume with the same ones "
-                                f"(--epochs may grow) or use a new --out")
+        # With a constant learning rate more epochs may follow (a longer run is the same run continued); any other
+        # change of settings would mix two trainings in one model. Settings newer than the checkpoint take their
+        # defaults.
+        saved = {**asdict(TrainConfig(model=config.model)), **state["config"]}
+        free = {"epochs": None} if config.schedule == "constant" else {}
+        if {**saved, **free} != {**asdict(config), **free}:
+            grow = " (--epochs may grow)" if free else " (a cosine schedule fixes --epochs too)"
+            raise ThetaSimError(f"{checkpoint_path} was trained with other settings; resume with the same "
+                                f"ones{grow} or use a new --out")
         _unwrap(model).load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         history, start = History(state["history"]), state["epoch"]
     bins = torch.from_numpy(angle_to_bin(angles)).long()
     weights = inverse_frequency_weights(bins[train_index])
+    steps_per_epoch = len(range(0, len(train_index), config.batch))
+    targets = torch.from_numpy(angles)
     for epoch in range(start, config.epochs):
         began = time.time()
         rng = np.random.default_rng([config.seed, epoch])
         order = rng.permutation(train_index)
         model.train()
         losses = []
+        generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch * 1009 + rank)
         batches = range(0, len(order), config.batch)
-        for first in tqdm(batches, desc=f"{config.model} epoch {epoch + 1}/{config.epochs}", unit="batch",
-                          disable=not progress or rank != 0):
+        for step, first in enumerate(tqdm(batches, desc=f"{config.model} epoch {epoch + 1}/{config.epochs}",
+                                          unit="batch", disable=not progress or rank != 0)):
             chosen = order[first:first + config.batch][rank::world]  # this replica's share of the batch
+            for group in optimiser.param_groups:
+                group["lr"] = _learning_rate(config, epoch * steps_per_epoch + step, steps_per_epoch)
             if len(chosen) == 0:
                 continue
-            loss = _loss(model, config, views, masks, bins, weights, chosen)
+            loss = _loss(model, config, views, masks, bins, targets, weights, chosen, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -200,10 +362,29 @@ def _unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
-def _loss(model, config, views, masks, bins, weights, chosen) -> torch.Tensor:
-    batch_views, batch_masks = torch.from_numpy(views[chosen]), torch.from_numpy(masks[chosen])
+def _learning_rate(config: TrainConfig, step: int, steps_per_epoch: int) -> float:
+    if config.schedule == "constant":
+        return config.lr
+    import math
+
+    return config.lr * 0.5 * (1 + math.cos(math.pi * step / (config.epochs * steps_per_epoch)))
+
+
+def _masks_of(masks, chosen):
+    return None if masks is None else torch.from_numpy(masks[chosen])
+
+
+def _loss(model, config, views, masks, bins, targets, weights, chosen, generator) -> torch.Tensor:
+    batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     if config.model == "classifier":
-        return focal_loss(model(_classifier_batch(batch_views, batch_masks)), bins[chosen], weights)
+        batch = _classifier_batch(batch_views, batch_masks)
+        if config.augment:
+            batch = _augment(batch, generator)
+        logits = model(batch)
+        loss = focal_loss(logits, bins[chosen], weights)
+        if config.angle_loss:
+            loss = loss + config.angle_loss * expected_angle_loss(logits, targets[chosen], TEMPERATURE)
+        return loss
     images, targets = _segmenter_batch(batch_views, batch_masks)
     return nn.functional.cross_entropy(model(images), targets)
 
@@ -218,7 +399,7 @@ def _validate(model, config, views, masks, angles, bins, weights, val_index) -> 
     losses, predictions, intersections, unions = [], [], 0, 0
     for first in range(0, len(val_index), config.batch):
         chosen = val_index[first:first + config.batch]
-        batch_views, batch_masks = torch.from_numpy(views[chosen]), torch.from_numpy(masks[chosen])
+        batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
         if config.model == "classifier":
             logits = model(_classifier_batch(batch_views, batch_masks))
             losses.append(float(focal_loss(logits, bins[chosen], weights)))

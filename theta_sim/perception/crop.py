@@ -1,0 +1,100 @@
+"""The hand crop: each view cut to a square around its segmented hand before the classifier sees it (numpy + OpenCV).
+
+Beyond the paper, which feeds the whole 224x224 frame: there the hand is about a third of the frame's height (measured on
+theta-sim's rig, about 96 of 240 rows), so most of the classifier's input is black background. Cutting each view to
+its hand and resizing the cut to ``size`` x ``size`` gives the fingers two to three times the pixels at the same
+cost, and makes the input independent of where the hand is and of the subject's hand size.
+
+The box is square in the camera's own pixels: a view of any size shows a frame of ``frame_aspect`` (the rig's and the
+paper's webcams are 640x480), so a 224x224 view, squeezed horizontally, gets a box 0.75 as wide as tall and its cut
+looks like a 640x480 one's. Training (theta_sim.perception.train) and live inference (theta_sim.perception.policy)
+both crop with :meth:`HandCrop.cut`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from theta_sim.errors import ThetaSimError
+from theta_sim.twin.cameras import CAMERAS
+
+FRAME_ASPECT = CAMERAS[0].width / CAMERAS[0].height  # the rig's webcams' frame, 640 / 480
+KEEP_COMPONENT_SHARE = 0.1  # mask blobs smaller than this share of the largest are stray pixels, not a finger
+
+
+@dataclass(frozen=True)
+class HandCrop:
+    size: int = 96  # side of the cut the classifier sees, pixels
+    margin: float = 1.15  # box side over the hand's larger extent
+    frame_aspect: float = FRAME_ASPECT
+
+    def __post_init__(self) -> None:
+        if self.size < 8 or not self.margin >= 1.0 or not self.frame_aspect > 0:
+            raise ThetaSimError(f"a hand crop needs size >= 8, margin >= 1 and a positive frame aspect, got {self}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> HandCrop:
+        try:
+            return cls(int(data["size"]), float(data["margin"]), float(data["frame_aspect"]))
+        except (KeyError, TypeError, ValueError) as error:
+            raise ThetaSimError(f"a hand crop needs size, margin and frame_aspect, got {data!r} ({error})") from None
+
+    def box(self, mask: np.ndarray) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1) in the mask's pixels, square in the camera's pixels; the whole view when no hand."""
+        height, width = mask.shape
+        ys, xs = np.nonzero(mask)
+        if len(xs) == 0:
+            return 0, 0, width, height
+        squeeze = (width / height) / self.frame_aspect  # view pixels per camera pixel across, relative to down
+        centre_x, centre_y = (xs.min() + xs.max() + 1) / 2, (ys.min() + ys.max() + 1) / 2
+        side = max((xs.max() - xs.min() + 1) / squeeze, ys.max() - ys.min() + 1) * self.margin
+        box_width, box_height = max(1, round(side * squeeze)), max(1, round(side))
+        x0, y0 = round(centre_x - box_width / 2), round(centre_y - box_height / 2)
+        return x0, y0, x0 + box_width, y0 + box_height
+
+    def cut(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """The masked hand of ``image`` (RGB uint8 H x W x 3; ``mask`` bool H x W) as uint8 size x size x 3:
+        pixels outside the hand black, the box's part outside the view black."""
+        import cv2
+
+        if image.shape[:2] != mask.shape:
+            raise ThetaSimError(f"hand crop: image {image.shape[:2]} and mask {mask.shape} differ in size")
+        mask = main_blobs(mask)
+        x0, y0, x1, y1 = self.box(mask)
+        height, width = mask.shape
+        canvas = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
+        sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+        if sx1 > sx0 and sy1 > sy0:
+            region = image[sy0:sy1, sx0:sx1] * mask[sy0:sy1, sx0:sx1, None]
+            canvas[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = region
+        shrinking = canvas.shape[0] > self.size
+        return cv2.resize(canvas, (self.size, self.size), interpolation=cv2.INTER_AREA if shrinking else
+                          cv2.INTER_LINEAR)
+
+
+def main_blobs(mask: np.ndarray) -> np.ndarray:
+    """``mask`` without stray blobs: the connected parts at least KEEP_COMPONENT_SHARE of the largest one's area,
+    so a false positive in the background does not stretch the box."""
+    import cv2
+
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if count <= 2:  # background alone, or one blob
+        return mask.astype(bool)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = np.flatnonzero(areas >= KEEP_COMPONENT_SHARE * areas.max()) + 1
+    return np.isin(labels, keep)
+
+
+def upscale_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A bool mask resized to width x height with smooth edges (linear, then > 0.5), as the crop cuts at the
+    view's own resolution from a mask found at the segmenter's."""
+    import cv2
+
+    if mask.shape == (height, width):
+        return mask.astype(bool)
+    return cv2.resize(mask.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR) > 0.5
