@@ -6,6 +6,7 @@ never a traceback.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -411,3 +412,27 @@ def test_pose_operator_clamps_and_refuses_the_serial_backend(capsys):
 def test_render_settle_is_refused_for_the_operator(capsys, tmp_path):
     line = _error_line(capsys, ["render", "--out", str(tmp_path / "x"), "--random", "2", "--settle", "0.5"])
     assert "--settle" in line and not (tmp_path / "x").exists()
+
+
+def _every_parser(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
+    """(command path, parser) for the top level and every subcommand, nested ones (dataset check, ...) included."""
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, child in action.choices.items():
+                yield from _every_parser(child, (*path, name))
+
+
+def test_every_subcommand_and_every_option_explains_itself():
+    from theta_sim.cli import build_parser
+
+    undescribed, unexplained = [], []
+    for path, parser in _every_parser(build_parser()):
+        if path and not parser.description:
+            undescribed.append(" ".join(path))
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
+                continue
+            if not action.help or action.help == argparse.SUPPRESS:
+                unexplained.append(f"{' '.join(path) or 'theta-sim'} {'/'.join(action.option_strings) or action.dest}")
+    assert (undescribed, unexplained) == ([], [])

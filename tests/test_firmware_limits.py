@@ -36,3 +36,12 @@ def test_write_replaces_only_the_table(tmp_path, capsys):
     assert after.split(BEGIN)[0] == before.split(BEGIN)[0] and after.split(END)[1] == before.split(END)[1]
     assert main(["firmware-limits", "--device-id", "dexhand-example"]) == 0
     assert capsys.readouterr().out in after
+
+
+def test_a_table_from_the_users_calibration_file_names_that_file(tmp_path, capsys):
+    mine = tmp_path / "mycal.json"
+    mine.write_text((HAND_CONFIG_H.parents[2] / "theta_sim" / "data" / "calibration.json").read_text())
+    assert main(["firmware-limits", "--device-id", "dexhand-example", "--calibration", str(mine)]) == 0
+    header = capsys.readouterr().out.splitlines()[:2]
+    assert f"--calibration {mine}" in header[0] and str(mine) in " ".join(header)
+    assert "theta_sim/data/calibration.json" not in " ".join(header)

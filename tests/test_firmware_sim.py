@@ -400,6 +400,20 @@ def test_never_moves_on_its_own_while_fed(hand):
     assert_pulses(pulses, TARGETS)
 
 
+def test_the_watchdog_ack_carries_the_last_valid_frames_number(hand):
+    """docs/serial-protocol.md: after frames OK, BAD_TYPE, BAD_CRC the WATCHDOG ACK carries the OK frame's number."""
+    valid = hand.command(TARGETS)
+    assert valid.status == OK
+    seq = hand.next_seq()
+    assert hand.transact(frame(0x09, seq, command_payload(TARGETS)), seq).status == BAD_TYPE
+    seq = hand.next_seq()
+    corrupted = bytearray(frame(COMMAND, seq, command_payload(TARGETS)))
+    corrupted[-1] ^= 0xFF
+    assert hand.transact(bytes(corrupted), seq).status == BAD_CRC
+    watchdog = hand.read_ack(timeout=WALL_TIMEOUT_S)
+    assert watchdog is not None and (watchdog.status, watchdog.seq) == (WATCHDOG, valid.seq)
+
+
 def test_watchdog_goes_to_the_safe_pose(hand):
     ack = hand.command(TARGETS)
     assert ack.status == OK

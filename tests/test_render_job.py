@@ -61,6 +61,7 @@ def test_layout_and_manifest(rendered):
     assert (rendered / "gesture_angles.csv").read_text() == TWO_GESTURES
     assert [r["gesture_name"] for r in rows[:4]] == ["Closed Fist", "Closed Fist", "Open Palm", "Open Palm"]
     assert check_dataset(rendered) == []
+    assert not (rendered / ".partial").exists()  # the writes' scratch folder is gone once the dataset is whole
     params = [json.loads(line) for line in (rendered / "render_params.jsonl").read_text().splitlines()]
     assert [p["sample_id"] for p in params] == [r["sample_id"] for r in rows]
     assert all({"lights", "hand", "cameras", "background"} <= set(p["appearance"]) for p in params)
@@ -184,8 +185,9 @@ def test_shards_rendered_apart_merge_into_the_same_dataset(rendered, tmp_path):
 def test_merge_refuses_a_missing_shard_and_a_different_job(tmp_path):
     part = tmp_path / "part-0"
     render_dataset(part, _spec(random_count=21, per_gesture=0), shard_of=(0, 2), progress=False)
-    with pytest.raises(ThetaSimError, match="missing"):
+    with pytest.raises(ThetaSimError, match="missing: 1.*nothing was written"):
         merge_datasets(tmp_path / "merged", [part])
+    assert not (tmp_path / "merged").exists()  # no half-built dataset left behind
     other = tmp_path / "other"
     render_dataset(other, _spec(random_count=21, per_gesture=0, seed=6), shard_of=(1, 2), progress=False)
     with pytest.raises(ThetaSimError, match="different render jobs"):

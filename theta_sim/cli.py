@@ -297,10 +297,10 @@ def cmd_firmware_limits(args) -> None:
 
     calibration = load_calibration(args.device_id, args.calibration)
     if args.write:
-        print(f"wrote the limits of {args.device_id!r} into {write_limits(calibration, args.write)}; rebuild and "
-              f"flash the firmware")
+        path = write_limits(calibration, args.write, args.calibration)
+        print(f"wrote the limits of {args.device_id!r} into {path}; rebuild and flash the firmware")
     else:
-        print(limits_block(calibration), end="")
+        print(limits_block(calibration, args.calibration), end="")
 
 
 def cmd_export_urdf(args) -> None:
@@ -356,13 +356,19 @@ def build_parser() -> argparse.ArgumentParser:
     pose.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S, metavar="SECONDS",
                       help="simulated seconds to let the twin settle (default %(default)s)")
     pose.add_argument("--png", type=Path, metavar="FILE", help="write the three camera views side by side")
-    pose.add_argument("--json", action="store_true", help="print a JSON object: joints, command, reached")
+    pose.add_argument("--json", action="store_true",
+                      help="print one JSON object. DexHand: joints, command, sent (after the joint-limit clamp), "
+                           "reached (null where the protocol cannot report it), servos (horn degrees by servo), "
+                           "clamped_joints, clamped_servos, settled_s. Operator: joints, command, sent, measured "
+                           "(the labels from its keypoints), clamped_joints, extras_deg, keypoints_rig_m, tip_gap_m")
     pose.add_argument("--backend", default="sim",
                       help=f"actuator backend: {', '.join(backend_names())} (default %(default)s)")
     pose.add_argument("--device-id", help="calibration entry to use (default: the backend's own)")
     pose.add_argument("--port", help="serial backend: device path or pyserial URL (`theta-sim ports` lists them)")
     pose.add_argument("--baud", type=int, help="serial backend: baud rate (default 115200)")
-    pose.add_argument("--protocol", help="serial backend: theta (ours, acknowledged) or dexhand-v1 (stock firmware)")
+    pose.add_argument("--protocol", choices=("theta", "dexhand-v1"),
+                      help="serial backend: theta (ours, acknowledged; the default) or dexhand-v1 (the stock "
+                           "DexHand firmware's frame, not acknowledged)")
     pose.add_argument("--reconnect", action="store_true", help="serial backend: reopen a vanished port with backoff")
     pose.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")
     pose.add_argument("--gestures-csv", type=Path, metavar="CSV", help="gesture table (default: shipped 40)")
@@ -383,7 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     urdf = sub.add_parser("export-urdf", help="write the twin's kinematics as URDF (with STL meshes beside it)",
                           description="Write links, joints, limits, inertials and visual meshes for ROS 2 / RViz.")
-    urdf.add_argument("out", type=Path, metavar="OUT.urdf")
+    urdf.add_argument("out", type=Path, metavar="OUT.urdf",
+                      help="the URDF file to write; its STL meshes go into a meshes/ folder beside it")
     urdf.add_argument("--side", choices=("right", "left"), default="right", help="which hand (default %(default)s)")
     urdf.set_defaults(run=cmd_export_urdf)
 
@@ -398,8 +405,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "`theta-sim dataset merge`).")
     render.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (new, or the same "
                         "job to resume)")
-    render.add_argument("--gestures", type=Path, metavar="CSV", help="gesture table to sample (paper's layout); "
-                        "default: the shipped 40 when --random is not given; with --random, both are rendered")
+    render.add_argument("--gestures", type=Path, metavar="CSV",
+                        help="gesture table to sample (the paper's layout), --per-gesture jittered samples of each. "
+                             "Without --gestures and --random: the shipped 40 gestures. With --random alone: only "
+                             "random poses. With both: the table's gestures and the random poses")
     render.add_argument("--hand", choices=("operator", "dexhand"), default="operator",
                         help="what the cameras see: the operator's hand or the DexHand twin (default %(default)s)")
     render.add_argument("--random", type=int, metavar="N", help="also N random poses (operator: over [90, 180] "
@@ -429,16 +438,27 @@ def build_parser() -> argparse.ArgumentParser:
     dataset = sub.add_parser("dataset", help="check, merge or preview a dataset",
                              description="Tools for datasets in the labels.csv layout (docs/dataset.md).")
     dataset_sub = dataset.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
-    check = dataset_sub.add_parser("check", help="validate files, sizes and labels; non-zero exit on problems")
-    check.add_argument("dir", type=Path, metavar="DIR")
+    check = dataset_sub.add_parser(
+        "check", help="validate files, sizes and labels; non-zero exit on problems",
+        description="Check a dataset: every image and mask listed in labels.csv exists, decodes and has the size "
+                    "of its sample's views; every label is a number in range; keypoints.csv, where present, "
+                    "matches the samples. Prints one line per problem and exits 1 if there is any.")
+    check.add_argument("dir", type=Path, metavar="DIR", help="the dataset root (the folder holding labels.csv)")
     check.set_defaults(run=cmd_dataset_check)
-    merge = dataset_sub.add_parser("merge", help="join the outputs of `render --shard I/N` runs into OUT")
-    merge.add_argument("out", type=Path, metavar="OUT")
-    merge.add_argument("sources", type=Path, nargs="+", metavar="DIR")
+    merge = dataset_sub.add_parser(
+        "merge", help="join the outputs of `render --shard I/N` runs into OUT",
+        description="Join the parts of one sharded render (the same arguments, each with its --shard I/N) into "
+                    "one dataset. Refuses parts of different jobs or hands and a job with parts missing; OUT "
+                    "appears only when the merge is complete.")
+    merge.add_argument("out", type=Path, metavar="OUT", help="the merged dataset's folder (must not exist yet)")
+    merge.add_argument("sources", type=Path, nargs="+", metavar="DIR", help="the parts' --out folders")
     merge.set_defaults(run=cmd_dataset_merge)
-    preview = dataset_sub.add_parser("preview", help="write a contact sheet of samples with their labels")
-    preview.add_argument("dir", type=Path, metavar="DIR")
-    preview.add_argument("--png", type=Path, required=True, metavar="FILE")
+    preview = dataset_sub.add_parser(
+        "preview", help="write a contact sheet of samples with their labels",
+        description="Draw samples of a dataset as a contact sheet: the three views of each, its gesture or "
+                    "'random', its 15 labels, and the keypoint skeleton where the dataset has keypoints.csv.")
+    preview.add_argument("dir", type=Path, metavar="DIR", help="the dataset root")
+    preview.add_argument("--png", type=Path, required=True, metavar="FILE", help="the contact sheet to write")
     preview.add_argument("--samples", type=int, default=24, metavar="N", help="how many (default %(default)s)")
     preview.add_argument("--seed", type=int, help="pick samples at random with this seed (default: the first)")
     preview.add_argument("--no-keypoints", action="store_true",

@@ -48,9 +48,9 @@ struct ServoLimits {
   uint16_t safe_tenths;  // slack angle: the cable released, so the springs open the finger
 };
 
-// BEGIN GENERATED LIMITS: `theta-sim firmware-limits --device-id sim` writes this table from
-// theta_sim/data/calibration.json (min_deg / max_deg x 10). The safe angle is the end of travel away
-// from pulling (min_deg; max_deg for an inverted servo), as Hand.slack() sends.
+// BEGIN GENERATED LIMITS: `theta-sim firmware-limits --device-id sim` writes this
+// table from theta_sim/data/calibration.json (min_deg / max_deg x 10). The safe angle is the end of travel
+// away from pulling (min_deg; max_deg for an inverted servo), as Hand.slack() sends.
 static const ServoLimits SERVO_LIMITS[NUM_SERVOS] = {
     {100, 950, 100},   //  0 thumb_rotation
     {100, 770, 100},   //  1 thumb_flexor

@@ -16,7 +16,7 @@
 
 static theta::Parser parser;
 static uint16_t applied[NUM_SERVOS];   // targets the servos hold now, tenths of a degree
-static uint8_t last_seq = 0;           // sequence number of the last frame answered
+static uint8_t last_seq = 0;           // sequence number of the last valid frame (the WATCHDOG ACK's)
 static uint32_t last_valid_ms = 0;     // millis() at the last valid frame
 static bool watchdog_armed = false;    // a valid frame arrived since start-up or the last watchdog trip
 

@@ -23,11 +23,14 @@ def _tenths(degrees: float) -> int:
     return int(round(degrees * 10))
 
 
-def limits_block(calibration: Calibration) -> str:
-    """The C table, markers included: min, max and safe (slack) horn angle per servo, tenths of a degree."""
-    lines = [f"{BEGIN}: `theta-sim firmware-limits --device-id {calibration.device_id}` writes this table from",
-             "// theta_sim/data/calibration.json (min_deg / max_deg x 10). The safe angle is the end of travel away",
-             "// from pulling (min_deg; max_deg for an inverted servo), as Hand.slack() sends.",
+def limits_block(calibration: Calibration, source: Path | None = None) -> str:
+    """The C table, markers included: min, max and safe (slack) horn angle per servo, tenths of a degree. Its
+    comment names the command and the calibration file (``source``; None: the shipped one) it came from."""
+    option = "" if source is None else f" --calibration {source}"
+    where = "theta_sim/data/calibration.json" if source is None else str(source)
+    lines = [f"{BEGIN}: `theta-sim firmware-limits --device-id {calibration.device_id}{option}` writes this",
+             f"// table from {where} (min_deg / max_deg x 10). The safe angle is the end of travel",
+             "// away from pulling (min_deg; max_deg for an inverted servo), as Hand.slack() sends.",
              "static const ServoLimits SERVO_LIMITS[NUM_SERVOS] = {"]
     for index, (name, servo) in enumerate(zip(SERVO_NAMES, calibration.ordered())):
         safe = servo.max_deg if servo.inverted else servo.min_deg
@@ -37,10 +40,11 @@ def limits_block(calibration: Calibration) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_limits(calibration: Calibration, path: Path = HAND_CONFIG_H) -> Path:
-    """Replace the generated table in ``path`` (a hand_config.h with the two marker lines)."""
+def write_limits(calibration: Calibration, path: Path = HAND_CONFIG_H, source: Path | None = None) -> Path:
+    """Replace the generated table in ``path`` (a hand_config.h with the two marker lines); ``source``: the
+    calibration file it came from (None: the shipped one)."""
     text = path.read_text()
     pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END) + r"\n", re.DOTALL)
     if not pattern.search(text):
         raise ThetaSimError(f"{path} has no '{BEGIN}' ... '{END}' block to replace")
-    return write_atomic(path, pattern.sub(lambda _: limits_block(calibration), text).encode())
+    return write_atomic(path, pattern.sub(lambda _: limits_block(calibration, source), text).encode())

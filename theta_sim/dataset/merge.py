@@ -39,7 +39,8 @@ def merge_datasets(out: Path, sources: Sequence[Path]) -> int:
     """Collect every finished shard of ``sources`` into ``out`` and write its labels and manifest.
 
     All sources must come from the same job (identical job.json). Returns the number of samples; raises
-    ThetaSimError naming the missing shards when the sources together do not cover the whole plan.
+    ThetaSimError naming the missing shards when the sources (with what ``out`` already holds) do not cover the
+    whole plan, before anything is written.
     """
     if not sources:
         raise ThetaSimError("give at least one render output to merge")
@@ -57,10 +58,16 @@ def merge_datasets(out: Path, sources: Sequence[Path]) -> int:
             raise ThetaSimError(f"{out} holds a different render job")
     elif out.exists() and any(out.iterdir()):
         raise ThetaSimError(f"{out} is not empty and holds no render job; merge into a new or empty folder")
+    spec = RenderSpec(**json.loads(job_text))
+    plan = plan_for(sources[0], spec)
+    shards = range(len(shard_ranges(len(plan))))
+    missing = [k for k in shards if not any(shard_csv(folder, k).exists() for folder in (*sources, out))]
+    if missing:
+        raise ThetaSimError(f"{len(missing)} of {len(shards)} shards are in none of the parts (missing: "
+                            f"{_ranges(missing)}); render them with the same arguments and --shard, then merge "
+                            f"again (nothing was written)")
     write_atomic(out / JOB_JSON, job_text.encode())
     _copy_if_new(sources[0] / GESTURES_CSV, out / GESTURES_CSV)
-    spec = RenderSpec(**json.loads(job_text))
-    plan = plan_for(out, spec)
     for source in sources:
         if source.resolve() == out.resolve():
             continue
@@ -74,10 +81,9 @@ def merge_datasets(out: Path, sources: Sequence[Path]) -> int:
             if keypoints.exists():
                 _copy(keypoints, out / SHARD_DIR / keypoints.name)
             _copy(csv_path, out / SHARD_DIR / csv_path.name)  # last, as in a render: marks the shard present
-    missing = [k for k in range(len(shard_ranges(len(plan)))) if not shard_csv(out, k).exists()]
-    if missing:
-        raise ThetaSimError(f"shards still missing after the merge: {', '.join(map(str, missing))}; render them "
-                            f"with the same arguments and --shard, then merge again")
+    missing = [k for k in shards if not shard_csv(out, k).exists()]
+    if missing:  # a part's shard CSV vanished while merging
+        raise ThetaSimError(f"shards missing after the merge: {_ranges(missing)}; merge again")
     finalize(out, spec, plan)
     return len(plan)
 
@@ -85,3 +91,13 @@ def merge_datasets(out: Path, sources: Sequence[Path]) -> int:
 def _copy_if_new(source: Path, target: Path) -> None:
     if source.exists():
         _copy(source, target)
+
+
+def _ranges(numbers: list[int]) -> str:
+    """[0, 1, 2, 5, 7, 8] -> '0-2, 5, 7-8': a thousand missing shards stay one readable line."""
+    spans, start = [], numbers[0]
+    for previous, number in zip(numbers, [*numbers[1:], None]):
+        if number != previous + 1:
+            spans.append(f"{start}" if start == previous else f"{start}-{previous}")
+            start = number
+    return ", ".join(spans)

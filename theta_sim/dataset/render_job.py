@@ -320,6 +320,10 @@ def finalize(out: Path, spec: RenderSpec, plan: Sequence[PlannedSample]) -> bool
         header, *rows = _join_lines(shard_keypoints(out, k) for k in shards)
         write_atomic(out / KEYPOINTS_CSV, ("\n".join([header, *rows]) + "\n").encode())
     write_manifest(out / MANIFEST_JSON, manifest(spec, plan))
+    try:  # the writes' scratch folder is not part of a finished dataset; left alone if anything is still in it
+        (out / PARTIAL_DIR).rmdir()
+    except OSError:
+        pass
     return True
 
 

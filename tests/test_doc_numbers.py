@@ -1,0 +1,72 @@
+"""Numbers the documentation states, measured again: a changed twin or firmware cannot leave a stale figure behind.
+
+Each test reads its figures out of the document's own sentence, measures them, and compares at the precision the
+document writes them with.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from theta_sim.actuation import servo_map
+from theta_sim.actuation.sim import SimHand
+from theta_sim.gestures import find_gesture, load_gestures
+from theta_sim.joints import JOINT_NAMES, flexion_rad_to_interior_deg
+
+DEXHAND_README = Path(__file__).resolve().parents[1] / "assets" / "dexhand" / "README.md"
+MCP = [i for i, name in enumerate(JOINT_NAMES) if name.endswith("_mcp")]
+THUMB = [JOINT_NAMES.index(f"thumb_{joint}") for joint in ("mcp", "pip", "dip")]
+FINGER_FLEXIONS = [i for i, name in enumerate(JOINT_NAMES) if not name.startswith("thumb")]
+FINGER_PIP_DIP = [i for i in FINGER_FLEXIONS if not JOINT_NAMES[i].endswith("_mcp")]
+
+
+def _sentence(pattern: str) -> re.Match:
+    text = " ".join(DEXHAND_README.read_text().split())  # the README wraps its lines anywhere
+    match = re.search(pattern, text)
+    assert match, f"{DEXHAND_README.name} no longer says: {pattern}"
+    return match
+
+
+@pytest.fixture(scope="module")
+def settled():
+    """Every shipped gesture on the twin after 1 s: (command, reached), as the README measured them."""
+    results = {}
+    with SimHand() as hand:
+        for gesture in load_gestures():
+            hand.reset()
+            sent = hand.send(gesture.angles)
+            hand.settle(1.0)
+            results[gesture.name] = (np.array(sent.requested), hand.read())
+    return results
+
+
+def test_the_fist_shortfall_is_what_the_model_readme_says(settled):
+    found = _sentence(r'"Closed Fist" stops ([\d.]+) to ([\d.]+) deg short on the fingers and ([\d.]+) / ([\d.]+) / '
+                      r'([\d.]+) deg on the thumb')
+    low, high, *thumb = map(float, found.groups())
+    command, reached = settled[find_gesture(load_gestures(), "Closed Fist").name]
+    short = reached - command
+    assert round(short[FINGER_FLEXIONS].min(), 2) == low and round(short[FINGER_FLEXIONS].max(), 2) == high
+    assert [round(v, 2) for v in short[THUMB]] == thumb
+
+
+def test_the_forty_gestures_reach_what_the_model_readme_says(settled):
+    found = _sentence(r"MCPs within ([\d.]+) deg of the command; PIP/DIP within ([\d.]+) deg of the coupled target")
+    mcp_said, pip_dip_said = map(float, found.groups())
+    mcp_worst = pip_dip_worst = 0.0
+    for command, reached in settled.values():
+        coupled = flexion_rad_to_interior_deg(
+            servo_map.reached_flexions(servo_map.cable_pulls_for(command))[:len(JOINT_NAMES)])
+        mcp_worst = max(mcp_worst, np.abs(reached - command)[MCP].max())
+        pip_dip_worst = max(pip_dip_worst, np.abs(reached - coupled)[FINGER_PIP_DIP].max())
+    assert (round(mcp_worst, 2), round(pip_dip_worst, 2)) == (mcp_said, pip_dip_said)
+
+
+def test_the_largest_coupling_error_is_what_the_model_readme_says():
+    found = _sentence(r"in the shipped 40 gestures the largest is ([\d.]+) deg")
+    worst = max(servo_map.coupling_error_deg(np.array(g.angles)).max() for g in load_gestures())
+    assert round(worst, 1) == float(found.group(1))
