@@ -1,8 +1,9 @@
 """The hand crop: each view cut to a square around its segmented hand before the classifier sees it (numpy + OpenCV).
 
-Beyond the paper, which feeds the whole 224x224 frame: there the hand is about a third of the frame's height (measured on
-theta-sim's rig, about 96 of 240 rows), so most of the classifier's input is black background. Cutting each view to
-its hand and resizing the cut to ``size`` x ``size`` gives the fingers two to three times the pixels at the same
+Beyond the paper, which feeds the whole 224x224 frame: there the hand is about a third of the frame's height
+(measured on theta-sim's rig: a median 96 of 240 rows on 600 views), so most of the classifier's input is black
+background. Cutting each view to its hand and resizing the cut to ``size`` x ``size`` gives a 96x96 input about as
+many hand pixels as a whole 224x224 view (a median hand of 70 x 84 against 56 x 90) at a fifth of the classifier's
 cost, and makes the input independent of where the hand is and of the subject's hand size.
 
 The box is square in the camera's own pixels: a view of any size shows a frame of ``frame_aspect`` (the rig's and the
