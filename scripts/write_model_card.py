@@ -24,6 +24,8 @@ def main() -> None:
     parser.add_argument("policy", type=Path)
     parser.add_argument("--heldout", nargs="+", required=True, metavar="NAME=DIR")
     parser.add_argument("--commands", type=Path, required=True, help="the shell script that rendered and trained")
+    parser.add_argument("--notes", type=Path, help="markdown appended as the card's last sections (what the numbers "
+                        "mean, what is left)")
     args = parser.parse_args()
     policy = Policy(args.policy)
     results = {}
@@ -42,6 +44,15 @@ def main() -> None:
                      f"{r['metrics']['precision']:.4f} | {r['metrics']['recall']:.4f} | {r['metrics']['f1']:.4f} | "
                      f"{r['metrics']['mae_deg']:.2f} |" for name, r in results.items())
     train_seconds = {m: sum(e["seconds"] for e in h) for m, h in history.items()}
+    crop = meta.get("crop")
+    size = f"{meta['image_size'][0]}x{meta['image_size'][1]}"
+    inputs = (f"segmenter input {size} (each 640x480-framed view resized); the classifier sees each view cut to a "
+              f"{crop['size']}x{crop['size']} square around its segmented hand (box {crop['margin']} x the hand's "
+              f"extent, cut at the view's own resolution)") if crop else \
+        f"input {size} (each 640x480-framed view resized)"
+    masks = "with the segmenter's own masks, as at inference" \
+        if meta["classifier"].get("trained_on") == "segmenter masks" else "with ground-truth masks"
+    notes = "\n" + args.notes.read_text().strip() + "\n" if args.notes else ""
     last = {m: h[-1] for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
 
@@ -49,8 +60,7 @@ THETA's perception pipeline trained from scratch on synthetic renders of theta-s
 weights: none can be downloaded on the machine that trained it).
 
 - Segmenter: {meta['segmenter']['arch']}, classifier: MobileNetV2 x{meta['classifier']['width_mult']}, 9 channels,
-  15 x 10 bins; input {meta['image_size'][0]}x{meta['image_size'][1]} (each 640x480-framed view resized); HSV
-  filter: {'none' if meta['hsv_band'] is None else meta['hsv_band']}; softmax temperature {meta['temperature']}.
+  15 x 10 bins; {inputs}; HSV filter: {'none' if meta['hsv_band'] is None else meta['hsv_band']}; softmax temperature {meta['temperature']}.
 - ONNX against torch on random inputs, largest difference in logits: classifier
   {meta['classifier']['onnx_vs_torch_max_abs']:.2g}, segmenter {meta['segmenter']['onnx_vs_torch_max_abs']:.2g}.
 
@@ -64,7 +74,7 @@ Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Trai
 classifier {train_seconds['classifier'] / 60:.1f} min ({len(history['classifier'])} epochs), segmenter
 {train_seconds['segmenter'] / 60:.1f} min ({len(history['segmenter'])} epochs). Last epoch on the validation split
 (one sample in ten of the training roots): classifier bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
-MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg (with ground-truth masks); segmenter IoU
+MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
 {last['segmenter'].get('val_iou', 0):.3f}. Curves: `curves-classifier.png`, `curves-segmenter.png`.
 
 ## Held-out results
@@ -78,7 +88,7 @@ masks). Metric definitions: docs/perception.md.
 | the paper's test set (Sec. IV) | {PAPER['accuracy']:.4f} | {PAPER['precision']:.4f} | {PAPER['recall']:.4f} | {PAPER['f1']:.4f} | - |
 
 Confusion matrices: `confusion-<set>.png`.
-"""
+{notes}"""
     (args.policy / "MODEL_CARD.md").write_text(card)
     print(card)
 

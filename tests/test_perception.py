@@ -179,6 +179,16 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
     assert "cosine schedule fixes --epochs" in capsys.readouterr().err
 
 
+def test_both_models_with_a_crop_train_the_classifier_on_the_new_segmenters_masks(tiny_data, tmp_path):
+    out = tmp_path / "both"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--crop", "24",
+                 "--epochs", "1", "--batch", "8", "--width", "0.35", "--quiet"]) == 0
+    config = torch.load(out / "checkpoint-classifier.pt", weights_only=False)["config"]
+    assert config["crop_masks"] == str(out / "checkpoint-segmenter.pt")
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["crop"]["size"] == 24 and meta["segmenter"]["arch"] == "lraspp"
+
+
 def test_evaluate_prints_one_json_object(tiny_data, tiny_policy, capsys):
     assert main(["evaluate", "--policy", str(tiny_policy), "--data", str(tiny_data), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

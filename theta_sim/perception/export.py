@@ -95,6 +95,7 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
             "temperature": TEMPERATURE, "hsv_band": hsv_band, **({"crop": crop.to_dict()} if crop else {}),
             "files": FILES,
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
+                           "trained_on": "segmenter masks" if classifier_config.crop_masks else "true masks",
                            "onnx_vs_torch_max_abs": differences["classifier"]},
             "segmenter": segmenter_meta,
             **({"card": card} if card else {})}
