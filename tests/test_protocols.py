@@ -368,5 +368,34 @@ def test_noise_posing_as_a_long_header_does_not_hold_back_the_frame_behind_it():
     # A5 5A + a length of 64: alone it would make the parser wait for 72 bytes the firmware never sends.
     noise = bytes([0xA5, 0x5A, 0x01, 0x81, 0x09, 0x40, 0x12])
     ack = p.encode_ack(3, Status.OK, [90.0] * 15)
-    items = FrameParser().feed(noise + ack)
-    assert [type(i).__name__ for i in items] == ["Frame"] and items[0].seq == 3
+    parser = FrameParser()
+    assert parser.feed(noise + ack) == []  # bytes may still come to fill the claimed 64
+    items = parser.expire()  # the line went quiet: the candidate was noise
+    assert [type(i).__name__ for i in items] == ["Frame"] and items[0].seq == 3 and parser.buffered == 0
+
+
+def _byte_by_byte(data: bytes) -> list:
+    """Fed one byte per read, the line going quiet (expire) between reads, as a slow port delivers it."""
+    parser, out = FrameParser(), []
+    for byte in data:
+        out += parser.feed(bytes([byte]))
+    return out + parser.expire()
+
+
+# Issue 11's finding: a candidate whose CRC matches by chance, with a wrong version, held a real frame in its span.
+CHANCE_MATCH = bytes.fromhex(
+    "a55a1e1f5940010240a581810400ef5aa6401e81011ea5bc5a0d7e0002131f00a04c2c081b81ac81a51fd4ec1e485a21a55a010f5f0c33"
+    "d535343513e5da80b0d6ba326de81f0225")
+
+
+def test_a_chance_crc_match_of_another_version_does_not_swallow_the_frame_inside_it():
+    whole, single = FrameParser().feed(CHANCE_MATCH), _byte_by_byte(CHANCE_MATCH)
+    assert frames_only(whole) == frames_only(single) and len(frames_only(whole)) == 1
+    assert ParseError("bad_version", 0x59, type=0x1F, version=0x1E) in whole
+
+
+def test_a_frame_whose_payload_holds_a_whole_frame_is_taken_whole_in_any_feed():
+    inner = p.encode_frame(p.HEARTBEAT, 9, b"")
+    outer = p.encode_frame(p.COMMAND, 4, inner + bytes(30 - len(inner)))
+    for items in (parse_all(outer), parse_all(outer, list(range(1, len(outer)))), _byte_by_byte(outer)):
+        assert items == [Frame(1, p.COMMAND, 4, inner + bytes(30 - len(inner)))]

@@ -195,6 +195,18 @@ class FrameParser:
             self._parse(out)
         return out
 
+    def expire(self) -> list[Frame | ParseError]:
+        """The line went quiet (a read returned nothing) with a frame still incomplete. If a complete frame with a
+        good CRC sits at a later sync, the incomplete candidate was noise whose length byte claims bytes that will
+        never come (the firmware waits for the host): skip to that frame. Never earlier: while bytes keep coming,
+        the candidate may be a real frame with another frame's bytes inside its payload."""
+        out: list[Frame | ParseError] = []
+        while (later := _later_valid_frame(self._buf)) > 0:
+            self.discarded += later
+            del self._buf[:later]
+            self._parse(out)
+        return out
+
     def _parse(self, out: list[Frame | ParseError]) -> None:
         buf = self._buf
         while True:
@@ -216,15 +228,7 @@ class FrameParser:
                 continue
             end = HEADER_LEN + length + CRC_LEN
             if len(buf) < end:
-                # Noise that looks like a header would hold back a real frame behind it until enough bytes came
-                # to fill the claimed length, which may be never (the firmware waits for the host). If a complete
-                # frame with a good CRC already sits at a later sync, the candidate was noise: skip to that frame.
-                later = _later_valid_frame(buf)
-                if later < 0:
-                    return
-                self.discarded += later
-                del buf[:later]
-                continue
+                return  # the rest may yet come; expire() decides once the line is quiet
             version, type_, seq = buf[2], buf[3], buf[4]
             if crc16_ccitt_false(buf[2 : end - CRC_LEN]) != buf[end - 2] | (buf[end - 1] << 8):
                 out.append(ParseError("bad_crc", seq, type_, version))
@@ -233,13 +237,15 @@ class FrameParser:
                 self.discarded += 1
                 del buf[:1]
                 continue
-            payload = bytes(buf[HEADER_LEN : end - CRC_LEN])
-            del buf[:end]
             if version != VERSION:
-                # The CRC covers the version, so this is a real frame of another protocol version, not noise.
+                # A frame of another protocol version, or noise whose CRC matched by chance (1 in 65536): report
+                # it, but drop only the sync byte, so a real frame inside its span is still found.
                 out.append(ParseError("bad_version", seq, type_, version))
-            else:
-                out.append(Frame(version, type_, seq, payload))
+                self.discarded += 1
+                del buf[:1]
+                continue
+            out.append(Frame(version, type_, seq, bytes(buf[HEADER_LEN : end - CRC_LEN])))
+            del buf[:end]
 
 
 def _later_valid_frame(buf: bytearray) -> int:

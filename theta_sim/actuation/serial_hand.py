@@ -224,7 +224,8 @@ class SerialHand(Hand):
             self._reconnect()
             return []
         acks = []
-        for item in self._parser.feed(data):
+        # Nothing came within the read timeout: the line is quiet, so a false header holding back a frame can go.
+        for item in self._parser.feed(data) if data else self._parser.expire():
             if isinstance(item, protocols.ParseError) or item.type != protocols.ACK:
                 self.stats.bad_frames += 1
                 continue
