@@ -368,6 +368,17 @@ def test_bad_frames_move_nothing(hand, status, make_frame):
     assert_pulses(hand.settled_pulses(), TARGETS)
 
 
+def test_a_good_frame_right_after_noise_is_not_lost(hand):
+    """Issue 11, finding 2: noise ``a5 5a 40`` makes a false header that swallows the start of the heartbeat written
+    with it in one go; the false frame fails its CRC, and the firmware scans its bytes again and finds the frame."""
+    hand.command(TARGETS)
+    seq = hand.next_seq()
+    heartbeat = frame(HEARTBEAT, seq)
+    ack = hand.transact(bytes.fromhex("a55a40") + heartbeat, seq)
+    assert (ack.seq, ack.status) == (seq, OK)
+    assert any(stray.status == BAD_CRC for stray in hand.stray)  # the false frame was answered, as any whole frame
+
+
 def test_recovers_after_garbage(hand):
     hand.command(TARGETS)
     # Noise, a lone sync byte, and a sync pair whose length (0xC8 > 64) cannot start a frame.

@@ -58,6 +58,7 @@ static void handle_frame() {
     last_seq = parser.seq();  // only a valid frame's number: a corrupted frame's may be the corrupted byte
   }
   send_ack(parser.seq(), status);
+  if (status == theta::STATUS_BAD_CRC) parser.rescan();  // a good frame may begin inside the bad one
 }
 
 static void check_watchdog() {
@@ -82,11 +83,19 @@ static const uint16_t FRAME_GAP_US = 5000;
 
 void loop() {
   static uint32_t last_byte_us = 0;
-  while (Serial.available() > 0) {
-    uint32_t now = micros();
-    if ((uint32_t)(now - last_byte_us) > FRAME_GAP_US) parser.reset();
-    last_byte_us = now;
-    if (parser.feed((uint8_t)Serial.read())) handle_frame();
+  for (;;) {
+    uint8_t byte;
+    if (parser.replaying()) {  // bytes of a frame that failed its CRC, scanned again before anything new
+      byte = parser.next_replayed();
+    } else if (Serial.available() > 0) {
+      uint32_t now = micros();
+      if ((uint32_t)(now - last_byte_us) > FRAME_GAP_US) parser.reset();
+      last_byte_us = now;
+      byte = (uint8_t)Serial.read();
+    } else {
+      break;
+    }
+    if (parser.feed(byte)) handle_frame();
   }
   check_watchdog();
 }

@@ -49,6 +49,18 @@ bool Parser::feed(uint8_t byte) {
   }
 }
 
+void Parser::rescan() {
+  // The frame's bytes came from the queue if one was being replayed, so frame[1..] and the queue's unread rest
+  // together are at most the queue's length less one: the new queue always fits.
+  uint8_t next[sizeof(replay_)];
+  uint8_t n = 0;
+  for (uint8_t i = 1; i < total_; i++) next[n++] = buf_[i];
+  while (replaying() && n < sizeof(next)) next[n++] = next_replayed();
+  for (uint8_t i = 0; i < n; i++) replay_[i] = next[i];
+  replay_len_ = n;
+  replay_pos_ = 0;
+}
+
 bool Parser::crc_ok() const {
   const uint8_t n = length();
   const uint16_t crc = crc16(buf_ + 2, (uint8_t)(4 + n));  // version .. payload

@@ -48,9 +48,16 @@ uint16_t crc16(const uint8_t* data, uint8_t len, uint16_t crc = CRC_INIT);
 // whatever they hold: feed() then returns true and the accessors describe that frame until the next feed().
 class Parser {
  public:
-  Parser() : pos_(0), total_(0) {}
+  Parser() : pos_(0), total_(0), replay_len_(0), replay_pos_(0) {}
   bool feed(uint8_t byte);
   void reset() { pos_ = 0; }
+
+  // The whole frame just returned failed its CRC: its length byte may be the corrupted one, and a real frame may
+  // start inside it (noise right before a frame, no gap). Queue its bytes after the first sync byte (and what was
+  // still queued) to be fed again before any new byte: replaying() / next_replayed().
+  void rescan();
+  bool replaying() const { return replay_pos_ < replay_len_; }
+  uint8_t next_replayed() { return replay_[replay_pos_++]; }
 
   uint8_t version() const { return buf_[2]; }
   uint8_t type() const { return buf_[3]; }
@@ -63,6 +70,8 @@ class Parser {
   uint8_t buf_[HEADER_LEN + MAX_PAYLOAD + CRC_LEN];
   uint8_t pos_;    // bytes of the current frame collected so far
   uint8_t total_;  // the current frame's length in bytes, once its length byte has arrived
+  uint8_t replay_[HEADER_LEN + MAX_PAYLOAD + CRC_LEN];  // bytes to scan again (rescan)
+  uint8_t replay_len_, replay_pos_;
 };
 
 // The status a whole frame earns before its content is acted on: BAD_CRC, BAD_VERSION, BAD_TYPE or BAD_LENGTH
