@@ -57,6 +57,12 @@ def checkout(tmp_path_factory):
 
 
 def test_the_readmes_shell_commands_run_as_written(checkout):
+    # `make demo` reinstalls the venv when it is older than pyproject.toml / constraints.txt, and from this folder
+    # that would point the venv's scripts here; `make test` always brings it up to date first.
+    stamp = subprocess.run("cat pyproject.toml constraints.txt | cksum", shell=True, cwd=ROOT, capture_output=True,
+                           text=True, check=True).stdout.split()[0]
+    assert (ROOT / ".venv" / f".installed-{stamp}").exists(), \
+        "the venv is older than pyproject.toml or constraints.txt: run the suite with `make test`"
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     for number, block in enumerate(code_blocks("bash")):
         lines = runnable(block)
