@@ -75,10 +75,29 @@ def stage_latencies(size: tuple[int, int], classifier_size: tuple[int, int], wid
     return result
 
 
+def rendered_views() -> dict[str, np.ndarray]:
+    """Three 640x480 views of one rendered operator-hand sample (a real hand to segment and cut, not noise)."""
+    import cv2
+
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
+    from theta_sim.gestures import GESTURE_CSV
+    from theta_sim.render.randomization import RandomizationConfig
+
+    with tempfile.TemporaryDirectory() as scratch:
+        table = "\n".join(GESTURE_CSV.read_text().splitlines()[:2]) + "\n"
+        spec = RenderSpec(gesture_table=table, per_gesture=1, random_count=0, seed=5, width=640, height=480,
+                          settle_s=0.0, randomization=RandomizationConfig.for_hand("operator").to_dict(),
+                          software=software_versions())
+        render_dataset(Path(scratch), spec, progress=False)
+        record = load_labels(Path(scratch)).records[0]
+        return {name: cv2.cvtColor(cv2.imread(str(Path(scratch) / relative)), cv2.COLOR_BGR2RGB)
+                for name, relative in zip(("front", "left", "right"), record.views)}
+
+
 def end_to_end_hz(repeats: int) -> tuple[float, list[int]]:
+    frames = rendered_views()
     policy = Policy(DEFAULT_POLICY, threads=THREADS)
-    frames = {name: np.random.default_rng(k).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-              for k, name in enumerate(("front", "left", "right"))}
     return 1000 / median_ms(lambda: policy.predict(frames), repeats), policy.meta["image_size"]
 
 
@@ -97,11 +116,12 @@ def main() -> None:
         t = stage_latencies(size, classifier_size, width, segmenter, crop, args.repeats)
         torch_total = t["segmenter_torch"] + t["hsv"] + t["crop"] + t["classifier_torch"]
         onnx_total = t["segmenter_onnx"] + t["hsv"] + t["crop"] + t["classifier_onnx"]
+        models_torch, models_onnx = t["segmenter_torch"] + t["classifier_torch"], t["segmenter_onnx"] + t["classifier_onnx"]
         cut = f", hand crop {classifier_size[0]}x{classifier_size[1]}" if crop else ""
         rows.append(f"| {label}: {size[0]}x{size[1]}{cut}, MobileNetV2 x{width:g}, {segmenter} | "
                     f"{t['segmenter_torch']:.1f} | {t['segmenter_onnx']:.1f} | {t['hsv']:.2f} | {t['crop']:.2f} | "
                     f"{t['classifier_torch']:.1f} | {t['classifier_onnx']:.1f} | {1000 / torch_total:.1f} | "
-                    f"{1000 / onnx_total:.1f} | {torch_total / onnx_total:.1f} |")
+                    f"{1000 / onnx_total:.1f} | {torch_total / onnx_total:.1f} | {models_torch / models_onnx:.1f} |")
     hz, policy_size = end_to_end_hz(args.repeats)
     verdict = "met" if hz >= 30 else "**not met**"
     body = f"""## Perception: latency at batch 1, {THREADS} CPU threads
@@ -109,13 +129,16 @@ def main() -> None:
 {machine_line(("torch", "torchvision", "onnxruntime", "numpy", "opencv-python-headless"))}
 
 Median of {args.repeats} runs per stage, milliseconds. Segmentation: the three views as one batch of 3; HSV: the
-band on three views; classifier: one 9-channel stack. Rates (Hz) are of the three stages summed.
+band on three views; crop: three 640x480 views cut around a hand-sized mask; classifier: one 9-channel stack. Rates
+(Hz) are of the stages summed; "ONNX speed-up" is torch over ONNX for those sums (HSV and crop, numpy and OpenCV,
+count in both), "networks alone" for the segmenter and classifier only.
 
-| configuration | segment, torch | segment, ONNX | HSV | crop | classify, torch | classify, ONNX | torch Hz | ONNX Hz | ONNX speed-up |
-|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|
+| configuration | segment, torch | segment, ONNX | HSV | crop | classify, torch | classify, ONNX | torch Hz | ONNX Hz | ONNX speed-up | networks alone |
+|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|
 {chr(10).join(rows)}
 
-End to end, the shipped policy `{DEFAULT_POLICY}` (`Policy.predict`: three 640x480 frames resized to
+End to end, the shipped policy `{DEFAULT_POLICY}` (`Policy.predict`: three rendered 640x480 views of the operator hand
+resized to
 {policy_size[0]}x{policy_size[1]}, segmented, masked, cut around the hand where the policy crops, stacked, classified,
 expected angles): **{hz:.1f} Hz**; target
 30 Hz: {verdict}.

@@ -46,9 +46,9 @@ def main() -> None:
     train_seconds = {m: sum(e["seconds"] for e in h) for m, h in history.items()}
     crop = meta.get("crop")
     size = f"{meta['image_size'][0]}x{meta['image_size'][1]}"
-    inputs = (f"segmenter input {size} (each 640x480-framed view resized); the classifier sees each view cut to a "
-              f"{crop['size']}x{crop['size']} square around its segmented hand (box {crop['margin']} x the hand's "
-              f"extent, cut at the view's own resolution)") if crop else \
+    inputs = (f"segmenter input {size} (each 640x480-framed view resized);\n  the classifier sees each view cut "
+              f"to a {crop['size']}x{crop['size']} square around its segmented hand\n  (box {crop['margin']} x the "
+              f"hand's extent, cut at the view's own resolution)") if crop else \
         f"input {size} (each 640x480-framed view resized)"
     masks = "with the segmenter's own masks, as at inference" \
         if meta["classifier"].get("trained_on") == "segmenter masks" else "with ground-truth masks"
@@ -72,7 +72,7 @@ weights: none can be downloaded on the machine that trained it).
 
 Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Training wall time (epochs summed):
 classifier {train_seconds['classifier'] / 60:.1f} min ({len(history['classifier'])} epochs), segmenter
-{train_seconds['segmenter'] / 60:.1f} min ({len(history['segmenter'])} epochs). Last epoch on the validation split
+{train_seconds['segmenter'] / 60:.1f} min ({len(history['segmenter'])} epoch{'s' if len(history['segmenter']) > 1 else ''}). Last epoch on the validation split
 (one sample in ten of the training roots): classifier bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
 MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
 {last['segmenter'].get('val_iou', 0):.3f}. Curves: `curves-classifier.png`, `curves-segmenter.png`.

@@ -239,5 +239,9 @@ def test_the_shipped_policy_loads_and_beats_chance_on_a_fresh_render(tmp_path):
     render_dataset(out, spec, progress=False)
     metrics, _ = evaluate(Policy(), out, progress=False)  # the default: the shipped policy
     assert metrics["n_samples"] == 40
-    assert metrics["accuracy"] > 0.25  # a random bin scores 0.10; measured 0.50 on 200 held-out gestures
-    assert metrics["mae_deg"] < 22.5  # answering 135 everywhere scores ~22.5 on uniform angles
+    print(f"shipped policy on 40 fresh 160x160 gestures: accuracy {metrics['accuracy']:.3f}, "
+          f"MAE {metrics['mae_deg']:.2f} deg")
+    # A random bin scores 0.10 and answering 135 everywhere ~22.5 deg; the model card measured 0.76 and 4.7 deg on
+    # 120 held-out 224x224 gestures, so these bounds leave room for a smaller image and a small sample.
+    assert metrics["accuracy"] > 0.55
+    assert metrics["mae_deg"] < 8.0

@@ -87,8 +87,9 @@ def main_blobs(mask: np.ndarray) -> np.ndarray:
     if count <= 2:  # background alone, or one blob
         return mask.astype(bool)
     areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = np.flatnonzero(areas >= KEEP_COMPONENT_SHARE * areas.max()) + 1
-    return np.isin(labels, keep)
+    kept = np.zeros(count, bool)  # per label: keep it? (a table lookup: np.isin is ten times slower here)
+    kept[1:] = areas >= KEEP_COMPONENT_SHARE * areas.max()
+    return kept[labels]
 
 
 def upscale_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
