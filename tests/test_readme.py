@@ -42,7 +42,7 @@ def test_every_readme_command_is_either_run_or_named_as_needing_hardware():
     every = [c for block in code_blocks("bash") for c in commands(block)]
     skipped = [c for c in every if c not in [r for block in code_blocks("bash") for r in runnable(block)]]
     assert len(every) > 20 and all(any(p in c for p in CANNOT_RUN) for c in skipped)
-    assert len(skipped) <= 6, f"most README commands should run without hardware; skipped: {skipped}"
+    assert len(skipped) <= 5, f"most README commands should run without hardware; skipped: {skipped}"
 
 
 @pytest.fixture(scope="module")
