@@ -442,15 +442,16 @@ def build_parser() -> argparse.ArgumentParser:
         "check", help="validate files, sizes and labels; non-zero exit on problems",
         description="Check a dataset: every image and mask listed in labels.csv exists, decodes and has the size "
                     "of its sample's views; every label is a number in range; keypoints.csv, where present, "
-                    "matches the samples. Prints one line per problem and exits 1 if there is any.")
+                    "matches the samples. Prints one line per problem and exits with status 2 if there is any.")
     check.add_argument("dir", type=Path, metavar="DIR", help="the dataset root (the folder holding labels.csv)")
     check.set_defaults(run=cmd_dataset_check)
     merge = dataset_sub.add_parser(
         "merge", help="join the outputs of `render --shard I/N` runs into OUT",
         description="Join the parts of one sharded render (the same arguments, each with its --shard I/N) into "
-                    "one dataset. Refuses parts of different jobs or hands and a job with parts missing; OUT "
-                    "appears only when the merge is complete.")
-    merge.add_argument("out", type=Path, metavar="OUT", help="the merged dataset's folder (must not exist yet)")
+                    "one dataset. Refuses parts of different jobs or hands, and checks that the parts together hold "
+                    "every shard before writing anything.")
+    merge.add_argument("out", type=Path, metavar="OUT", help="the merged dataset's folder: new, empty, or an earlier "
+                       "merge of the same job (merging again adds what is missing)")
     merge.add_argument("sources", type=Path, nargs="+", metavar="DIR", help="the parts' --out folders")
     merge.set_defaults(run=cmd_dataset_merge)
     preview = dataset_sub.add_parser(

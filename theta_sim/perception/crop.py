@@ -3,8 +3,8 @@
 Beyond the paper, which feeds the whole 224x224 frame: there the hand is about a third of the frame's height
 (measured on theta-sim's rig: a median 96 of 240 rows on 600 views), so most of the classifier's input is black
 background. Cutting each view to its hand and resizing the cut to ``size`` x ``size`` gives a 96x96 input about as
-many hand pixels as a whole 224x224 view (a median hand of 70 x 84 against 56 x 90) at a fifth of the classifier's
-cost, and makes the input independent of where the hand is and of the subject's hand size.
+many hand pixels as a whole 224x224 view (a median hand of 70 x 84 against 56 x 90) from a fifth of the input
+pixels, and makes the input independent of where the hand is and of the subject's hand size.
 
 The box is square in the camera's own pixels: a view of any size shows a frame of ``frame_aspect`` (the rig's and the
 paper's webcams are 640x480), so a 224x224 view, squeezed horizontally, gets a box 0.75 as wide as tall and its cut
@@ -47,13 +47,19 @@ class HandCrop:
 
     def box(self, mask: np.ndarray) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1) in the mask's pixels, square in the camera's pixels; the whole view when no hand."""
-        height, width = mask.shape
         ys, xs = np.nonzero(mask)
-        if len(xs) == 0:
+        extent = None if len(xs) == 0 else (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        return self._box(extent, mask.shape)
+
+    def _box(self, extent: tuple[int, int, int, int] | None, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+        """box() from the hand's extent (x_min, y_min, x_end, y_end), None when there is no hand."""
+        height, width = shape
+        if extent is None:
             return 0, 0, width, height
+        left, top, right, bottom = extent
         squeeze = (width / height) / self.frame_aspect  # view pixels per camera pixel across, relative to down
-        centre_x, centre_y = (xs.min() + xs.max() + 1) / 2, (ys.min() + ys.max() + 1) / 2
-        side = max((xs.max() - xs.min() + 1) / squeeze, ys.max() - ys.min() + 1) * self.margin
+        centre_x, centre_y = (left + right) / 2, (top + bottom) / 2
+        side = max((right - left) / squeeze, bottom - top) * self.margin
         box_width, box_height = max(1, round(side * squeeze)), max(1, round(side))
         x0, y0 = round(centre_x - box_width / 2), round(centre_y - box_height / 2)
         return x0, y0, x0 + box_width, y0 + box_height
@@ -65,8 +71,8 @@ class HandCrop:
 
         if image.shape[:2] != mask.shape:
             raise ThetaSimError(f"hand crop: image {image.shape[:2]} and mask {mask.shape} differ in size")
-        mask = main_blobs(mask)
-        x0, y0, x1, y1 = self.box(mask)
+        mask, extent = _main_blobs_and_extent(mask)
+        x0, y0, x1, y1 = self._box(extent, mask.shape)
         height, width = mask.shape
         canvas = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
         sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
@@ -81,15 +87,24 @@ class HandCrop:
 def main_blobs(mask: np.ndarray) -> np.ndarray:
     """``mask`` without stray blobs: the connected parts at least KEEP_COMPONENT_SHARE of the largest one's area,
     so a false positive in the background does not stretch the box."""
+    return _main_blobs_and_extent(mask)[0]
+
+
+def _main_blobs_and_extent(mask: np.ndarray):
+    """main_blobs() and the kept parts' extent (x_min, y_min, x_end, y_end), None if no hand: the extent comes from
+    the component statistics, so the cut needs no second pass over the full-size mask (it runs every frame)."""
     import cv2
 
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if count <= 2:  # background alone, or one blob
-        return mask.astype(bool)
+    if count == 1:  # background alone
+        return mask.astype(bool), None
     areas = stats[1:, cv2.CC_STAT_AREA]
     kept = np.zeros(count, bool)  # per label: keep it? (a table lookup: np.isin is ten times slower here)
     kept[1:] = areas >= KEEP_COMPONENT_SHARE * areas.max()
-    return kept[labels]
+    boxes = stats[kept, :4]  # left, top, width, height of each kept part
+    extent = (boxes[:, 0].min(), boxes[:, 1].min(), (boxes[:, 0] + boxes[:, 2]).max(),
+              (boxes[:, 1] + boxes[:, 3]).max())
+    return (mask.astype(bool) if count == 2 else kept[labels]), extent
 
 
 def upscale_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -53,51 +54,66 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path: Path, input
     return difference
 
 
+@dataclass(frozen=True)
+class SegmenterSource:
+    """A trained segmenter as ONNX: the file, the size it runs at, the HSV band its policy applies after it, and
+    what policy.json says of it."""
+
+    onnx: Path
+    size: tuple[int, int]
+    hsv_band: dict | None
+    meta: dict
+
+
+def segmenter_source(source: Path) -> SegmenterSource:
+    """The segmenter of a policy folder (its ONNX as it is), or a segmenter checkpoint exported to ONNX next to
+    itself (``checkpoint-segmenter.onnx``). Training cuts its views with it; write_policy ships it."""
+    from theta_sim.perception.policy import read_policy_json
+
+    source = Path(source)
+    if source.is_dir():
+        meta = read_policy_json(source)
+        return SegmenterSource(source / meta["files"]["segmenter"], tuple(meta["image_size"]), meta.get("hsv_band"),
+                               dict(meta["segmenter"], copied_from=meta["name"]))
+    model, config = model_from_checkpoint(source)
+    if config.model != "segmenter":
+        raise ThetaSimError(f"{source} is not a segmenter checkpoint (it holds a {config.model})")
+    width, height = config.size
+    onnx = source.with_suffix(".onnx")
+    difference = export_onnx(model, torch.rand(1, 3, height, width), onnx, "image", "logits")
+    return SegmenterSource(onnx, config.size, None, {"arch": config.segmenter, "onnx_vs_torch_max_abs": difference})
+
+
 def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, name: str,
                  hsv_band: dict | None = None, card: dict | None = None) -> Path:
     """Export the classifier checkpoint into ``folder`` with a segmenter, and write its policy.json.
 
-    ``segmenter``: a segmenter checkpoint to export, or a policy folder whose segmenter.onnx is copied as it is (a
-    classifier trained on that segmenter's masks, TrainConfig.crop_masks, must ship with it)."""
+    ``segmenter``: a segmenter checkpoint or a policy folder (:func:`segmenter_source`); a classifier trained on a
+    segmenter's masks (TrainConfig.crop_masks) must ship with that segmenter."""
     import shutil
-
-    from theta_sim.perception.policy import read_policy_json
 
     classifier, classifier_config = model_from_checkpoint(classifier_checkpoint)
     if classifier_config.model != "classifier":
         raise ThetaSimError(f"{classifier_checkpoint} is not a classifier checkpoint")
-    differences = {}
-    if Path(segmenter).is_dir():
-        source = read_policy_json(Path(segmenter))
-        segmenter_size = tuple(source["image_size"])
-        segmenter_meta = dict(source["segmenter"], copied_from=source["name"])
-        folder.mkdir(parents=True, exist_ok=True)
-        if (Path(segmenter) / source["files"]["segmenter"]).resolve() != (folder / FILES["segmenter"]).resolve():
-            shutil.copyfile(Path(segmenter) / source["files"]["segmenter"], folder / FILES["segmenter"])
-    else:
-        model, segmenter_config = model_from_checkpoint(segmenter)
-        if segmenter_config.model != "segmenter":
-            raise ThetaSimError(f"{segmenter} is not a segmenter checkpoint")
-        segmenter_size = segmenter_config.size
-        width, height = segmenter_size
-        differences["segmenter"] = export_onnx(model, torch.rand(1, 3, height, width), folder / FILES["segmenter"],
-                                               "image", "logits")
-        segmenter_meta = {"arch": segmenter_config.segmenter, "onnx_vs_torch_max_abs": differences["segmenter"]}
+    chosen = segmenter_source(segmenter)
+    folder.mkdir(parents=True, exist_ok=True)
+    if chosen.onnx.resolve() != (folder / FILES["segmenter"]).resolve():
+        shutil.copyfile(chosen.onnx, folder / FILES["segmenter"])
     crop = classifier_config.crop
-    if crop is None and classifier_config.size != segmenter_size:
+    if crop is None and classifier_config.size != chosen.size:
         raise ThetaSimError(f"the classifier was trained at {classifier_config.size} and the segmenter at "
-                            f"{segmenter_size}; without a crop a policy runs both at one size")
+                            f"{chosen.size}; without a crop a policy runs both at one size")
     width, height = (crop.size, crop.size) if crop else classifier_config.size
-    differences["classifier"] = export_onnx(classifier, torch.rand(1, 9, height, width),
-                                            folder / FILES["classifier"], "views", "logits")
+    difference = export_onnx(classifier, torch.rand(1, 9, height, width), folder / FILES["classifier"], "views",
+                             "logits")
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION if crop else 1, "name": name,
-            "image_size": list(segmenter_size), "bin_edges_deg": [float(e) for e in bin_edges_deg()],
+            "image_size": list(chosen.size), "bin_edges_deg": [float(e) for e in bin_edges_deg()],
             "temperature": TEMPERATURE, "hsv_band": hsv_band, **({"crop": crop.to_dict()} if crop else {}),
             "files": FILES,
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
                            "trained_on": "segmenter masks" if classifier_config.crop_masks else "true masks",
-                           "onnx_vs_torch_max_abs": differences["classifier"]},
-            "segmenter": segmenter_meta,
+                           "onnx_vs_torch_max_abs": difference},
+            "segmenter": chosen.meta,
             **({"card": card} if card else {})}
     write_atomic(folder / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
     return folder

@@ -125,25 +125,23 @@ def _init_crop_worker(segmenter: tuple | None) -> None:
 
 
 def crop_segmenter(crop_masks: str | None) -> tuple | None:
-    """(ONNX file, size, HSV band) of the segmenter named by TrainConfig.crop_masks: a policy folder's, or a
-    segmenter checkpoint exported next to itself; None for ground-truth masks."""
-    from theta_sim.perception.policy import read_policy_json
+    """(ONNX file, size, HSV band) for the crop workers of the segmenter named by TrainConfig.crop_masks (a policy
+    folder or a segmenter checkpoint); None for ground-truth masks."""
+    from theta_sim.perception.export import segmenter_source
 
     if crop_masks is None:
         return None
-    source = Path(crop_masks)
-    if source.is_dir():
-        meta = read_policy_json(source)
-        return str(source / meta["files"]["segmenter"]), tuple(meta["image_size"]), meta.get("hsv_band")
-    from theta_sim.perception.export import export_onnx, model_from_checkpoint
+    source = segmenter_source(Path(crop_masks))
+    return str(source.onnx), source.size, source.hsv_band
 
-    model, config = model_from_checkpoint(source)
-    if config.model != "segmenter":
-        raise ThetaSimError(f"{source} is not a segmenter checkpoint (it holds a {config.model})")
-    width, height = config.size
-    onnx = source.with_suffix(".onnx")
-    export_onnx(model, torch.rand(1, 3, height, width), onnx, "image", "logits")
-    return str(onnx), config.size, None
+
+def _imread(path: Path, flags: int) -> np.ndarray:
+    import cv2
+
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise ThetaSimError(f"{path}: missing or unreadable image")
+    return image
 
 
 def _crop_sample(task) -> np.ndarray:
@@ -154,23 +152,12 @@ def _crop_sample(task) -> np.ndarray:
     from theta_sim.perception.policy import classifier_views
 
     root, views, masks, crop = task
-    crop = HandCrop.from_dict(crop)
-    originals = []
-    for relative in views:
-        image = cv2.imread(str(root / relative), cv2.IMREAD_COLOR)
-        if image is None:
-            raise ThetaSimError(f"{root / relative}: missing or unreadable image")
-        originals.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-    if _worker_segmenter is None:
-        truth = []
-        for relative in masks:
-            mask = cv2.imread(str(root / relative), cv2.IMREAD_GRAYSCALE)
-            if mask is None:
-                raise ThetaSimError(f"{root / relative}: missing or unreadable mask")
-            truth.append(mask > 127)
-        cut = [crop.cut(view, mask) for view, mask in zip(originals, truth)]
+    originals = [cv2.cvtColor(_imread(root / relative, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for relative in views]
+    if _worker_segmenter is None:  # the ground truth, at the views' own size
+        segmented = (originals, originals, [_imread(root / relative, cv2.IMREAD_GRAYSCALE) > 127 for relative in masks])
     else:
-        cut = classifier_views(*_worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals))), crop)
+        segmented = _worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals)))
+    cut = classifier_views(*segmented, HandCrop.from_dict(crop))
     return np.concatenate(cut, axis=2).transpose(2, 0, 1)
 
 
@@ -315,7 +302,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     bins = torch.from_numpy(angle_to_bin(angles)).long()
     weights = inverse_frequency_weights(bins[train_index])
     steps_per_epoch = len(range(0, len(train_index), config.batch))
-    targets = torch.from_numpy(angles)
+    angle_targets = torch.from_numpy(angles)
     for epoch in range(start, config.epochs):
         began = time.time()
         rng = np.random.default_rng([config.seed, epoch])
@@ -331,7 +318,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
                 group["lr"] = _learning_rate(config, epoch * steps_per_epoch + step, steps_per_epoch)
             if len(chosen) == 0:
                 continue
-            loss = _loss(model, config, views, masks, bins, targets, weights, chosen, generator)
+            loss = _loss(model, config, views, masks, bins, angle_targets, weights, chosen, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -374,7 +361,7 @@ def _masks_of(masks, chosen):
     return None if masks is None else torch.from_numpy(masks[chosen])
 
 
-def _loss(model, config, views, masks, bins, targets, weights, chosen, generator) -> torch.Tensor:
+def _loss(model, config, views, masks, bins, angle_targets, weights, chosen, generator) -> torch.Tensor:
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     if config.model == "classifier":
         batch = _classifier_batch(batch_views, batch_masks)
@@ -383,7 +370,7 @@ def _loss(model, config, views, masks, bins, targets, weights, chosen, generator
         logits = model(batch)
         loss = focal_loss(logits, bins[chosen], weights)
         if config.angle_loss:
-            loss = loss + config.angle_loss * expected_angle_loss(logits, targets[chosen], TEMPERATURE)
+            loss = loss + config.angle_loss * expected_angle_loss(logits, angle_targets[chosen], TEMPERATURE)
         return loss
     images, targets = _segmenter_batch(batch_views, batch_masks)
     return nn.functional.cross_entropy(model(images), targets)
