@@ -2,7 +2,7 @@
 #   build/theta_hand.elf    the sketch linked against Debian's Arduino AVR core (package arduino-core-avr)
 #   build/theta_hand.hex    the same for avrdude (`make hex`)
 #   build/theta_sim_host    runs the ELF in simavr, the UART on a pty, servo pulses measured (sim/theta_sim_host.c)
-# Needs the Debian packages gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev libsimavrparts1
+# Needs the Debian packages gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev
 # (scripts/install-system-deps.sh installs them). `make -C firmware` from the repository root.
 
 ARDUINO_AVR ?= /usr/share/arduino/hardware/arduino/avr
@@ -28,8 +28,8 @@ CORE_WARNINGS := -w
 SKETCH_WARNINGS := -Wall -Wextra
 
 HOST_CC ?= gcc
-HOST_CFLAGS := -O2 -g -Wall -Wextra -std=gnu11 -I$(SIMAVR_INCLUDE)
-HOST_LIBS := -lsimavr -lsimavrparts -lpthread -lutil
+HOST_CFLAGS := -O2 -g -Wall -Wextra -std=gnu11 -I$(SIMAVR_INCLUDE) -I$(SKETCH)
+HOST_LIBS := -lsimavr -lutil
 
 CORE_SOURCES := $(wildcard $(CORE)/*.c $(CORE)/*.cpp $(CORE)/*.S)
 CORE_OBJECTS := $(patsubst $(CORE)/%,$(BUILD)/core/%.o,$(CORE_SOURCES))
@@ -81,7 +81,7 @@ $(BUILD)/sketch/%.cpp.o: $(SKETCH)/%.cpp
 $(BUILD)/$(SKETCH).elf: $(SKETCH_OBJECTS) $(BUILD)/core.a
 	$(AVR_CC) -mmcu=$(MCU) -Os -Wl,--gc-sections -o $@ $(SKETCH_OBJECTS) $(BUILD)/core.a -lm
 
-$(BUILD)/theta_sim_host: sim/theta_sim_host.c
+$(BUILD)/theta_sim_host: sim/theta_sim_host.c $(SKETCH)/hand_config.h
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_CFLAGS) $< -o $@ $(HOST_LIBS)
 

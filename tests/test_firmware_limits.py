@@ -8,6 +8,7 @@ from theta_sim.actuation.calibration import load_calibration
 from theta_sim.actuation.firmware_limits import BEGIN, END, HAND_CONFIG_H, limits_block, write_limits
 from theta_sim.actuation.serial_hand import SerialHand
 from theta_sim.cli import main
+from theta_sim.twin.dimensions import SERVO_NAMES
 
 
 def _entries(block: str) -> list[tuple[int, int, int]]:
@@ -45,3 +46,24 @@ def test_a_table_from_the_users_calibration_file_names_that_file(tmp_path, capsy
     header = capsys.readouterr().out.splitlines()[:2]
     assert f"--calibration {mine}" in header[0] and str(mine) in " ".join(header)
     assert "theta_sim/data/calibration.json" not in " ".join(header)
+
+
+# The stock DexHand sketch attaches its servos so (TheRobotStudio/V1.0-Dexhand, "V1.0 DexHand_12/Hand_12b.ino" at
+# e88ebd7, setup(), lines 162-181), and each THETA servo takes its stock counterpart's pin (firmware/README.md).
+STOCK_ATTACH = {"FON": 50, "FII": 51, "FTN": 48, "MON": 52, "MIN": 53, "MTN": 49, "ROI": 30, "RII": 31, "RTI": 26,
+                "LON": 28, "LII": 29, "LTI": 27, "TON": 47, "TII": 45, "TTN": 46, "TRN": 24}
+COUNTERPART = {"thumb_rotation": "TRN", "thumb_flexor": "TON", "thumb_tip_flexor": "TTN",
+               "index_knuckle_radial": "FON", "index_knuckle_ulnar": "FII", "index_tendon": "FTN",
+               "middle_knuckle_radial": "MON", "middle_knuckle_ulnar": "MIN", "middle_tendon": "MTN",
+               "ring_knuckle_radial": "RII", "ring_knuckle_ulnar": "ROI", "ring_tendon": "RTI",
+               "pinky_knuckle_radial": "LII", "pinky_knuckle_ulnar": "LON", "pinky_tendon": "LTI"}
+
+
+def test_the_default_pins_are_the_stock_dexhands_wiring():
+    text = HAND_CONFIG_H.read_text()
+    table = text[text.index("SERVO_PINS[NUM_SERVOS] = {"):]
+    table = table[: table.index("};")]
+    pins = dict(re.findall(r"^\s*(\d+),\s*//\s*\d+ (\w+)", table, flags=re.M))
+    assert list(pins.values()) == list(SERVO_NAMES), "SERVO_PINS must list the servos in SERVO_NAMES order"
+    assert {name: int(pin) for pin, name in pins.items()} == {
+        name: STOCK_ATTACH[COUNTERPART[name]] for name in SERVO_NAMES}

@@ -40,6 +40,7 @@ UNSOLICITED = (WATCHDOG, BOOT)
 WATCHDOG_S = 0.5  # the firmware's default WATCHDOG_MS
 
 PULSE_TOLERANCE_US = 10.0
+EDGE_ERROR_US = 1.0  # the worst error servo_pulses.cpp allows itself (its guard is 2 us)
 WALL_TIMEOUT_S = 10.0  # generous: the simulation may run slower than real time on a loaded CI machine
 
 
@@ -65,6 +66,15 @@ def command_payload(targets: list[int]) -> bytes:
 def pulse_us(target_tenths: int) -> float:
     """Horn angle 0..180 deg -> 700..2300 us (REFERENCE section 2)."""
     return 700.0 + target_tenths / 1800.0 * 1600.0
+
+
+def generated_pulse_us(servo: int, target_tenths: int) -> float:
+    """The pulse servo_pulses.cpp means to make: the nearest tick of 0.5 us, held 2 us inside the servo's limits
+    (its guard against the edges' error)."""
+    ticks = 1400 + (3200 * min(target_tenths, 1800) + 900) // 1800
+    lowest = 1400 + -(-3200 * LO[servo] // 1800) + 4
+    highest = 1400 + 3200 * HI[servo] // 1800 - 4
+    return min(max(ticks, lowest), highest) / 2
 
 
 def sim_limits() -> tuple[list[int], list[int], list[int]]:
@@ -240,6 +250,16 @@ class SimulatedHand:
         assert len(fields) == 18 and fields[16] == "T", lines[-1]
         return Pulses([float(f) for f in fields[1:16]], int(fields[17]))
 
+    def extremes_after(self, sim_ms: int) -> list[tuple[list[float], list[float]]]:
+        """(shortest, longest) pulse of each servo, per 100 ms line stamped after sim_ms (whole lines only)."""
+        out = []
+        for line in self.pulses_path.read_text().splitlines():
+            fields = line.split()
+            if line.startswith("EXTREMES ") and len(fields) == 33 and int(fields[32]) > sim_ms:
+                values = [float(f) for f in fields[1:31]]
+                out.append((values[0::2], values[1::2]))
+        return out
+
     def wait_sim_ms(self, sim_ms: int, *, feed_watchdog: bool) -> Pulses:
         """The first pulse line at or after sim_ms; sends heartbeats meanwhile if feed_watchdog."""
         deadline = time.monotonic() + WALL_TIMEOUT_S
@@ -271,7 +291,7 @@ class SimulatedHand:
 def _missing_tools() -> list[str]:
     """The two things only the firmware needs; anything else missing is a build failure, not a skip."""
     missing = [tool for tool in ("avr-g++",) if shutil.which(tool) is None]
-    missing += [path for path in ("/usr/include/simavr/sim_avr.h", "/usr/include/simavr/parts/uart_pty.h")
+    missing += [path for path in ("/usr/include/simavr/sim_avr.h", "/usr/include/simavr/avr_uart.h")
                 if not os.path.exists(path)]
     return missing
 
@@ -442,3 +462,32 @@ def test_watchdog_goes_to_the_safe_pose(hand):
     # One WATCHDOG ACK per silence, and no movement after it.
     assert hand.read_ack(timeout=2 * WATCHDOG_S / max(speed, 0.1)) is None
     assert_pulses(hand.last_pulses(), SAFE)
+
+
+@pytest.mark.parametrize("hex_frame", [
+    "a55a01019d1e8403bc02bc02e803e803b004e803ef011e05f401f401f401f401f401f401ff3d",
+    "a55a01015d1e5802580258025802580258025802b8026400f401f401f401f401f401f4017437",
+], ids=["middle_tendon_at_its_maximum", "middle_tendon_at_its_minimum"])
+def test_pulses_stay_inside_the_limits_under_serial_load(hand, hex_frame):
+    """Issue 11, finding 1: with edges written whenever the interrupt ran, these targets at a limit came out 16 us
+    above the maximum and 18 us below the minimum while frames streamed in. Every edge now lands on its tick."""
+    raw = bytes.fromhex(hex_frame)
+    ack = hand.transact(raw, raw[4])
+    assert ack.status == OK
+    start = hand.settled_pulses().sim_ms  # later lines hold only pulses after the command took effect
+    hand.port.timeout = 0.002  # answer each ACK at once: frames in and ACKs out back to back
+    try:
+        while hand.last_pulses().sim_ms < start + 1000:
+            assert hand.heartbeat().status == OK
+    finally:
+        hand.port.timeout = 0.05
+    periods = hand.extremes_after(start)
+    assert len(periods) >= 9
+    worst = 0.0
+    for shortest, longest in periods:
+        for servo, (name, lo_us, hi_us) in enumerate(zip(SERVO_NAMES, shortest, longest)):
+            expected = generated_pulse_us(servo, ack.targets[servo])
+            assert pulse_us(LO[servo]) <= lo_us and hi_us <= pulse_us(HI[servo]), (name, lo_us, hi_us)
+            worst = max(worst, expected - lo_us, hi_us - expected)
+    print(f"worst pulse error over {len(periods)} x 100 ms of streamed heartbeats: {worst:.3f} us")
+    assert worst <= EDGE_ERROR_US

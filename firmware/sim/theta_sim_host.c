@@ -1,35 +1,43 @@
 /*
  * theta_sim_host: runs the theta_hand firmware in simavr as an Arduino Mega 2560 (ATmega2560, 16 MHz).
  *
- *   theta_sim_host [-w] [-f] FIRMWARE.elf [PULSES_FILE]
+ *   theta_sim_host [-w] [-f] [-l LINK] FIRMWARE.elf [PULSES_FILE]
  *
- * - UART0 (the Mega's USB serial) is bridged to a pty by simavr's uart_pty part. The host prints one line
- *   "PTY /dev/pts/N" on stdout and flushes it; open that path at 115200 baud (any baud works: it is a pty).
- *   Everything the host or simavr prints after that line goes to stderr.
- * - With -w the simulation starts only once a line arrives on stdin, so a client can open the pty first and see
- *   the firmware's first bytes (bytes written before the pty is opened are lost).
+ * - UART0 (the Mega's USB serial) is bridged to a pty by this host (pty_bridge below, not simavr's uart_pty part,
+ *   which in Debian's simavr 1.6 stops reading after its input fifo once overflows). The host prints one line
+ *   "PTY /dev/pts/N" on stdout and flushes it; open that path at 115200 baud (any baud works: it is a pty), or the
+ *   symlink LINK (default /tmp/simavr-uart0, removed at exit). Everything printed after that line goes to stderr.
+ *   Bytes reach the simulated UART no faster than its baud rate allows, as on the wire.
+ * - With -w the simulation starts only once a line arrives on stdin.
  * - The simulation is paced to real time unless -f is given, when it runs as fast as the CPU allows: simulated
  *   time never runs ahead of wall time, and when the CPU cannot keep up it stays behind by at most ~20 ms instead
  *   of racing to catch up, so simulated intervals (the watchdog, say) last about as long in wall time.
- * - The 15 servo pins are watched through their port pin IRQs and each high pulse is timed in simulated cycles.
- *   Every 100 ms of simulated time one line is appended to PULSES_FILE (if given) and flushed:
+ * - The 15 servo pins are the firmware's own SERVO_PINS (this file includes firmware/theta_hand/hand_config.h),
+ *   watched through their port pin IRQs; each high pulse is timed in simulated cycles. Every 100 ms of simulated
+ *   time two lines are appended to PULSES_FILE (if given) and flushed:
  *       PULSES <us0> <us1> ... <us14> T <sim_ms>
- *   us_i is the median width in microseconds of servo i's pulses that ended in those 100 ms (0.0 if none),
- *   in SERVO_NAMES order; sim_ms is the simulated time of the line in milliseconds.
+ *       EXTREMES <min0> <max0> <min1> <max1> ... <min14> <max14> T <sim_ms>
+ *   us_i is the median width in microseconds of servo i's pulses that ended in those 100 ms, min_i / max_i the
+ *   shortest and longest of them (0.0 if none), in SERVO_NAMES order; sim_ms is the simulated time of the lines.
+ * - At exit it prints on stderr how many pulses it timed and how many left their servo's SERVO_LIMITS (with
+ *   the worst excess in microseconds), and the firmware's servo_pulses_max_latency_ticks (servo_pulses.h).
  * - SIGTERM or SIGINT ends it cleanly (exit status 0). A crash of the simulated CPU exits with status 2.
  */
 #include <errno.h>
-#include <pthread.h>
+#include <fcntl.h>
+#include <pty.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "avr_ioport.h"
-#include "parts/uart_pty.h"
+#include "avr_uart.h"
+#include "hand_config.h"
 #include "sim_avr.h"
 #include "sim_elf.h"
 #include "sim_irq.h"
@@ -37,51 +45,58 @@
 
 #define MCU "atmega2560"
 #define F_CPU 16000000UL
-#define NUM_SERVOS 15
 #define LOG_PERIOD_US 100000
 #define MAX_PULSES_PER_PERIOD 16
 #define PACE_CHECK_CYCLES 16000 /* compare simulated and wall time every simulated millisecond */
 #define PACE_SLACK_US 1000      /* sleep once simulated time is this far ahead of wall time */
 #define PACE_MAX_LAG_US 20000   /* further behind than this, the lag is forgiven instead of made up at full speed */
+#define PTY_POLL_CYCLES 1000    /* 62.5 us: more often than a byte at 115200 baud (86.8 us) */
+#define BRIDGE_BUFFER 4096
 
-/* The firmware's SERVO_PINS (firmware/theta_hand/hand_config.h): Mega pins D22..D36, by port and bit. */
+/* Arduino Mega digital pin -> ATmega2560 port and bit, from the Arduino AVR core's variants/mega/pins_arduino.h
+   (digital_pin_to_port_PGM and digital_pin_to_bit_mask_PGM; Debian package arduino-core-avr). */
 static const struct {
   char port;
   uint8_t bit;
-} servo_pins[NUM_SERVOS] = {
-    {'A', 0}, /*  0 thumb_rotation        D22 */
-    {'A', 1}, /*  1 thumb_flexor          D23 */
-    {'A', 2}, /*  2 thumb_tip_flexor      D24 */
-    {'A', 3}, /*  3 index_knuckle_radial  D25 */
-    {'A', 4}, /*  4 index_knuckle_ulnar   D26 */
-    {'A', 5}, /*  5 index_tendon          D27 */
-    {'A', 6}, /*  6 middle_knuckle_radial D28 */
-    {'A', 7}, /*  7 middle_knuckle_ulnar  D29 */
-    {'C', 7}, /*  8 middle_tendon         D30 */
-    {'C', 6}, /*  9 ring_knuckle_radial   D31 */
-    {'C', 5}, /* 10 ring_knuckle_ulnar    D32 */
-    {'C', 4}, /* 11 ring_tendon           D33 */
-    {'C', 3}, /* 12 pinky_knuckle_radial  D34 */
-    {'C', 2}, /* 13 pinky_knuckle_ulnar   D35 */
-    {'C', 1}, /* 14 pinky_tendon          D36 */
+} mega_pins[] = {
+    {'E', 0}, {'E', 1}, {'E', 4}, {'E', 5}, {'G', 5}, {'E', 3}, {'H', 3}, {'H', 4},   /* D0-D7 */
+    {'H', 5}, {'H', 6}, {'B', 4}, {'B', 5}, {'B', 6}, {'B', 7}, {'J', 1}, {'J', 0},   /* D8-D15 */
+    {'H', 1}, {'H', 0}, {'D', 3}, {'D', 2}, {'D', 1}, {'D', 0}, {'A', 0}, {'A', 1},   /* D16-D23 */
+    {'A', 2}, {'A', 3}, {'A', 4}, {'A', 5}, {'A', 6}, {'A', 7}, {'C', 7}, {'C', 6},   /* D24-D31 */
+    {'C', 5}, {'C', 4}, {'C', 3}, {'C', 2}, {'C', 1}, {'C', 0}, {'D', 7}, {'G', 2},   /* D32-D39 */
+    {'G', 1}, {'G', 0}, {'L', 7}, {'L', 6}, {'L', 5}, {'L', 4}, {'L', 3}, {'L', 2},   /* D40-D47 */
+    {'L', 1}, {'L', 0}, {'B', 3}, {'B', 2}, {'B', 1}, {'B', 0},                       /* D48-D53 */
+    {'F', 0}, {'F', 1}, {'F', 2}, {'F', 3}, {'F', 4}, {'F', 5}, {'F', 6}, {'F', 7},   /* A0-A7 (D54-D61) */
+    {'K', 0}, {'K', 1}, {'K', 2}, {'K', 3}, {'K', 4}, {'K', 5}, {'K', 6}, {'K', 7},   /* A8-A15 (D62-D69) */
 };
+#define MEGA_PIN_COUNT (sizeof mega_pins / sizeof mega_pins[0])
 
 struct pin_monitor {
   int high;
   avr_cycle_count_t rise;                             /* cycle of the last rising edge */
   avr_cycle_count_t widths[MAX_PULSES_PER_PERIOD];    /* pulses that ended in the current period, in cycles */
   int count;
+  double limit_min_us, limit_max_us;                  /* SERVO_LIMITS in microseconds */
 };
 
 static avr_t *avr;
-static uart_pty_t uart_pty;
 static struct pin_monitor monitors[NUM_SERVOS];
 static FILE *pulses_file;
 static volatile sig_atomic_t stop_requested;
+static unsigned long long pulses_timed, pulses_outside;
+static double worst_excess_us;
 
 static void on_signal(int sig) {
   (void)sig;
   stop_requested = 1;
+}
+
+/* ---- servo pulses ------------------------------------------------------------------------------------------- */
+
+static double cycles_to_us(avr_cycle_count_t cycles) { return (double)cycles * 1e6 / (double)avr->frequency; }
+
+static double target_to_us(uint16_t tenths) {
+  return PULSE_MIN_US + (double)tenths / ANGLE_MAX_TENTHS * (PULSE_MAX_US - PULSE_MIN_US);
 }
 
 static void on_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
@@ -90,8 +105,14 @@ static void on_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
   int high = value & 1;
   if (high && !m->high) {
     m->rise = avr->cycle;
-  } else if (!high && m->high && m->count < MAX_PULSES_PER_PERIOD) {
-    m->widths[m->count++] = avr->cycle - m->rise;
+  } else if (!high && m->high) {
+    avr_cycle_count_t width = avr->cycle - m->rise;
+    double us = cycles_to_us(width);
+    double excess = us > m->limit_max_us ? us - m->limit_max_us : us < m->limit_min_us ? m->limit_min_us - us : 0.0;
+    pulses_timed++;
+    if (excess > 0.0) pulses_outside++;
+    if (excess > worst_excess_us) worst_excess_us = excess;
+    if (m->count < MAX_PULSES_PER_PERIOD) m->widths[m->count++] = width;
   }
   m->high = high;
 }
@@ -101,21 +122,27 @@ static int compare_cycles(const void *a, const void *b) {
   return (x > y) - (x < y);
 }
 
-/* Every 100 ms of simulated time: one PULSES line with each servo's median pulse width in that period. */
+/* Every 100 ms of simulated time: each servo's median, shortest and longest pulse in that period. */
 static avr_cycle_count_t log_pulses(struct avr_t *a, avr_cycle_count_t when, void *param) {
   (void)param;
+  unsigned long long sim_ms = (unsigned long long)(when * 1000 / a->frequency);
   if (pulses_file) {
+    for (int i = 0; i < NUM_SERVOS; i++) {
+      struct pin_monitor *m = &monitors[i];
+      if (m->count > 0) qsort(m->widths, m->count, sizeof m->widths[0], compare_cycles);
+    }
     fputs("PULSES", pulses_file);
     for (int i = 0; i < NUM_SERVOS; i++) {
       struct pin_monitor *m = &monitors[i];
-      double us = 0.0;
-      if (m->count > 0) {
-        qsort(m->widths, m->count, sizeof m->widths[0], compare_cycles);
-        us = (double)m->widths[m->count / 2] * 1e6 / (double)a->frequency;
-      }
-      fprintf(pulses_file, " %.1f", us);
+      fprintf(pulses_file, " %.1f", m->count ? cycles_to_us(m->widths[m->count / 2]) : 0.0);
     }
-    fprintf(pulses_file, " T %llu\n", (unsigned long long)(when * 1000 / a->frequency));
+    fprintf(pulses_file, " T %llu\nEXTREMES", sim_ms);
+    for (int i = 0; i < NUM_SERVOS; i++) {
+      struct pin_monitor *m = &monitors[i];
+      fprintf(pulses_file, " %.3f %.3f", m->count ? cycles_to_us(m->widths[0]) : 0.0,
+              m->count ? cycles_to_us(m->widths[m->count - 1]) : 0.0);
+    }
+    fprintf(pulses_file, " T %llu\n", sim_ms);
     fflush(pulses_file);
   }
   for (int i = 0; i < NUM_SERVOS; i++) monitors[i].count = 0;
@@ -124,15 +151,164 @@ static avr_cycle_count_t log_pulses(struct avr_t *a, avr_cycle_count_t when, voi
 
 static int watch_servo_pins(void) {
   for (int i = 0; i < NUM_SERVOS; i++) {
-    avr_irq_t *irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(servo_pins[i].port), servo_pins[i].bit);
-    if (!irq) {
-      fprintf(stderr, "theta_sim_host: no IRQ for port %c pin %d\n", servo_pins[i].port, servo_pins[i].bit);
+    if (SERVO_PINS[i] >= MEGA_PIN_COUNT) {
+      fprintf(stderr, "theta_sim_host: servo %d: pin %d is not a Mega digital pin\n", i, SERVO_PINS[i]);
       return -1;
     }
+    char port = mega_pins[SERVO_PINS[i]].port;
+    uint8_t bit = mega_pins[SERVO_PINS[i]].bit;
+    avr_irq_t *irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(port), bit);
+    if (!irq) {
+      fprintf(stderr, "theta_sim_host: no IRQ for port %c pin %d\n", port, bit);
+      return -1;
+    }
+    monitors[i].limit_min_us = target_to_us(SERVO_LIMITS[i].min_tenths);
+    monitors[i].limit_max_us = target_to_us(SERVO_LIMITS[i].max_tenths);
     avr_irq_register_notify(irq, on_pin, (void *)(intptr_t)i);
   }
   return 0;
 }
+
+/* ---- UART0 <-> pty ------------------------------------------------------------------------------------------ */
+
+/* A byte ring; the pty side is non-blocking, so neither direction can stall the simulation. */
+struct ring {
+  uint8_t data[BRIDGE_BUFFER];
+  size_t head, count;
+};
+
+static struct {
+  int master, slave; /* the slave stays open here too, so a client may close and reopen the pty */
+  char slave_name[128];
+  const char *link;
+  avr_irq_t *uart_input;
+  int uart_ready;          /* XON seen since the last XOFF: simavr's UART fifo has room */
+  struct ring to_avr, to_pty;
+  unsigned long long dropped; /* bytes for the pty that nobody read in time */
+} bridge;
+
+static void ring_put(struct ring *r, uint8_t byte) {
+  if (r->count == BRIDGE_BUFFER) return;
+  r->data[(r->head + r->count) % BRIDGE_BUFFER] = byte;
+  r->count++;
+}
+
+static uint8_t ring_take(struct ring *r) {
+  uint8_t byte = r->data[r->head];
+  r->head = (r->head + 1) % BRIDGE_BUFFER;
+  r->count--;
+  return byte;
+}
+
+static void on_uart_output(struct avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq, (void)param;
+  if (bridge.to_pty.count == BRIDGE_BUFFER) {
+    bridge.dropped++;
+    return;
+  }
+  ring_put(&bridge.to_pty, (uint8_t)value);
+}
+
+static void on_uart_xon(struct avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq, (void)param;
+  if (value) bridge.uart_ready = 1;
+}
+
+static void on_uart_xoff(struct avr_irq_t *irq, uint32_t value, void *param) {
+  (void)irq, (void)param;
+  if (value) bridge.uart_ready = 0;
+}
+
+/* Moves bytes both ways: the pty's input into simavr's UART fifo while it has room (simavr then hands them to
+   the firmware one per byte time), and the firmware's output to the pty as far as the pty takes it. */
+static avr_cycle_count_t pty_poll(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  (void)a, (void)param;
+  uint8_t chunk[256];
+  size_t room = BRIDGE_BUFFER - bridge.to_avr.count;
+  if (room > 0) {
+    ssize_t n = read(bridge.master, chunk, room < sizeof chunk ? room : sizeof chunk);
+    for (ssize_t i = 0; i < n; i++) ring_put(&bridge.to_avr, chunk[i]);
+  }
+  while (bridge.uart_ready && bridge.to_avr.count > 0) {
+    avr_raise_irq(bridge.uart_input, ring_take(&bridge.to_avr)); /* may raise XOFF: the fifo is full */
+  }
+  while (bridge.to_pty.count > 0) {
+    size_t n = 0;
+    while (n < sizeof chunk && n < bridge.to_pty.count) {
+      chunk[n] = bridge.to_pty.data[(bridge.to_pty.head + n) % BRIDGE_BUFFER];
+      n++;
+    }
+    ssize_t written = write(bridge.master, chunk, n);
+    if (written <= 0) {
+      if (bridge.to_pty.count == BRIDGE_BUFFER) { /* nobody reads: keep the newest bytes */
+        ring_take(&bridge.to_pty);
+        bridge.dropped++;
+      }
+      break;
+    }
+    for (ssize_t i = 0; i < written; i++) ring_take(&bridge.to_pty);
+  }
+  return when + PTY_POLL_CYCLES;
+}
+
+static int pty_bridge_start(const char *link) {
+  struct termios raw;
+  memset(&raw, 0, sizeof raw);
+  cfmakeraw(&raw);
+  if (openpty(&bridge.master, &bridge.slave, bridge.slave_name, &raw, NULL) != 0) {
+    fprintf(stderr, "theta_sim_host: cannot open a pty: %s\n", strerror(errno));
+    return -1;
+  }
+  fcntl(bridge.master, F_SETFL, fcntl(bridge.master, F_GETFL) | O_NONBLOCK);
+  bridge.link = link;
+  if (link) {
+    unlink(link);
+    if (symlink(bridge.slave_name, link) != 0) {
+      fprintf(stderr, "theta_sim_host: cannot link %s to %s: %s\n", link, bridge.slave_name, strerror(errno));
+      bridge.link = NULL;
+    }
+  }
+  uint32_t ioctl = AVR_IOCTL_UART_GETIRQ('0');
+  bridge.uart_input = avr_io_getirq(avr, ioctl, UART_IRQ_INPUT);
+  avr_irq_t *output = avr_io_getirq(avr, ioctl, UART_IRQ_OUTPUT);
+  avr_irq_t *xon = avr_io_getirq(avr, ioctl, UART_IRQ_OUT_XON);
+  avr_irq_t *xoff = avr_io_getirq(avr, ioctl, UART_IRQ_OUT_XOFF);
+  if (!bridge.uart_input || !output || !xon || !xoff) {
+    fprintf(stderr, "theta_sim_host: no UART0 IRQs\n");
+    return -1;
+  }
+  avr_irq_register_notify(output, on_uart_output, NULL);
+  avr_irq_register_notify(xon, on_uart_xon, NULL);
+  avr_irq_register_notify(xoff, on_uart_xoff, NULL);
+  /* simavr's UART echoes nothing to the console unless asked; keep it quiet. */
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~AVR_UART_FLAG_STDIO;
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  avr_cycle_timer_register(avr, PTY_POLL_CYCLES, pty_poll, NULL);
+  return 0;
+}
+
+static void pty_bridge_stop(void) {
+  if (bridge.link) unlink(bridge.link);
+  if (bridge.dropped) {
+    fprintf(stderr, "theta_sim_host: %llu bytes for the pty dropped (nobody read them)\n", bridge.dropped);
+  }
+}
+
+/* The firmware's servo_pulses_max_latency_ticks (servo_pulses.h), read from simulated RAM; -1 if absent. */
+static long servo_interrupt_latency_ticks(const elf_firmware_t *firmware) {
+  for (uint32_t i = 0; i < firmware->symbolcount; i++) {
+    const avr_symbol_t *symbol = firmware->symbol[i];
+    if (strcmp(symbol->symbol, "servo_pulses_max_latency_ticks") == 0) {
+      uint32_t addr = symbol->addr & 0xFFFF; /* data symbols sit at 0x800000 + their RAM address in the ELF */
+      return avr->data[addr] | (avr->data[addr + 1] << 8);
+    }
+  }
+  return -1;
+}
+
+/* ---- main --------------------------------------------------------------------------------------------------- */
 
 static uint64_t wall_us(void) {
   struct timespec ts;
@@ -141,17 +317,20 @@ static uint64_t wall_us(void) {
 }
 
 static void usage(void) {
-  fprintf(stderr, "usage: theta_sim_host [-w] [-f] FIRMWARE.elf [PULSES_FILE]\n"
-                  "  -w  start the simulation once a line arrives on stdin\n"
-                  "  -f  run as fast as possible instead of paced to real time\n");
+  fprintf(stderr, "usage: theta_sim_host [-w] [-f] [-l LINK] FIRMWARE.elf [PULSES_FILE]\n"
+                  "  -w       start the simulation once a line arrives on stdin\n"
+                  "  -f       run as fast as possible instead of paced to real time\n"
+                  "  -l LINK  symlink to the pty (default /tmp/simavr-uart0; -l '' for none)\n");
 }
 
 int main(int argc, char **argv) {
   int wait_for_stdin = 0, free_running = 0, opt;
-  while ((opt = getopt(argc, argv, "wfh")) != -1) {
+  const char *link = "/tmp/simavr-uart0";
+  while ((opt = getopt(argc, argv, "wfl:h")) != -1) {
     switch (opt) {
       case 'w': wait_for_stdin = 1; break;
       case 'f': free_running = 1; break;
+      case 'l': link = optarg[0] ? optarg : NULL; break;
       default: usage(); return 1;
     }
   }
@@ -195,19 +374,11 @@ int main(int argc, char **argv) {
   }
   if (watch_servo_pins() != 0) return 1;
   avr_cycle_timer_register_usec(avr, LOG_PERIOD_US, log_pulses, NULL);
+  if (pty_bridge_start(link) != 0) return 1;
 
-  /* uart_pty prints its own notes on stdout; the line a client waits for comes after them, and everything
-     later goes to stderr so a client that stops reading stdout can never block the simulation. */
-  /* The pty thread starts with SIGTERM and SIGINT blocked, so they always reach the simulation loop. */
-  sigset_t stop_signals, previous;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGTERM);
-  sigaddset(&stop_signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, &previous);
-  uart_pty_init(avr, &uart_pty);
-  pthread_sigmask(SIG_SETMASK, &previous, NULL);
-  uart_pty_connect(&uart_pty, '0');
-  printf("PTY %s\n", uart_pty.port[0].slavename);
+  /* The line a client waits for; everything later goes to stderr so that a client that stops reading stdout can
+     never block the simulation. */
+  printf("PTY %s\n", bridge.slave_name);
   fflush(stdout);
   dup2(STDERR_FILENO, STDOUT_FILENO);
 
@@ -242,8 +413,13 @@ int main(int argc, char **argv) {
   uint64_t elapsed_ms = (wall_us() - run_start_us) / 1000u;
   fprintf(stderr, "theta_sim_host: stopped after %llu ms simulated in %llu ms wall time\n",
           (unsigned long long)sim_ms, (unsigned long long)elapsed_ms);
-  /* No uart_pty_stop(): in simavr 1.6 its thread can miss the stop signal and spin on an empty select() for
-     ever, so pthread_join() never returns. Leaving main ends that thread and closes the pty. */
+  fprintf(stderr, "theta_sim_host: %llu pulses timed, %llu outside their servo's limits (worst by %.3f us)\n",
+          pulses_timed, pulses_outside, worst_excess_us);
+  long latency = servo_interrupt_latency_ticks(&firmware);
+  if (latency >= 0) {
+    fprintf(stderr, "theta_sim_host: servo interrupt latency at most %.1f us\n", latency / 2.0);
+  }
+  pty_bridge_stop();
   if (pulses_file) fclose(pulses_file);
   if (state == cpu_Crashed) {
     fprintf(stderr, "theta_sim_host: the simulated CPU crashed\n");

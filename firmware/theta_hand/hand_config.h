@@ -21,32 +21,41 @@
 #define ANGLE_MAX_TENTHS 1800
 #define FRAME_US 20000
 
-// Servo signal pins (Arduino Mega digital pins), in servo order. D22..D36 are PA0..PA7 and PC7..PC1 on the Mega's
-// double header, free of the UARTs, SPI, I2C and the timer outputs. firmware/sim/theta_sim_host.c watches the
-// same pins by port and bit: change both together.
+// Servo signal pins (Arduino Mega digital pins), in servo order: the stock DexHand's wiring, so this firmware
+// flashes onto a hand built for the stock sketch with no rewiring. Each servo sits on the pin its stock counterpart
+// is attached to in TheRobotStudio/V1.0-Dexhand, "V1.0 DexHand_12/Hand_12b.ino" at commit e88ebd7, setup(),
+// lines 162-181 (the stock name and line in the comment). Two assumptions, to check on a built hand:
+// - "Outward" knuckle servos abduct the finger away from the middle finger (radial for the index and, by choice,
+//   the middle; ulnar for ring and little). If a finger yaws the wrong way, swap its two knuckle pins here.
+// - The stock thumb has a knuckle pair (TO 47, TI 45) mixed like a finger's; THETA's thumb flexor takes TO 47 and
+//   pin 45 stays unused (its servo receives no pulses and holds where it is).
+// The stock sketch marks FI, RO, RI, RT, LI and LT as inverted (mounted mirror-wise, lines 37-52): give those
+// servos `"inverted": true` in the hand's calibration entry (theta_sim/data/calibration.json).
+// firmware/sim/theta_sim_host.c reads this same table (it includes this file).
 static const uint8_t SERVO_PINS[NUM_SERVOS] = {
-    22,  //  0 thumb_rotation        PA0
-    23,  //  1 thumb_flexor          PA1
-    24,  //  2 thumb_tip_flexor      PA2
-    25,  //  3 index_knuckle_radial  PA3
-    26,  //  4 index_knuckle_ulnar   PA4
-    27,  //  5 index_tendon          PA5
-    28,  //  6 middle_knuckle_radial PA6
-    29,  //  7 middle_knuckle_ulnar  PA7
-    30,  //  8 middle_tendon         PC7
-    31,  //  9 ring_knuckle_radial   PC6
-    32,  // 10 ring_knuckle_ulnar    PC5
-    33,  // 11 ring_tendon           PC4
-    34,  // 12 pinky_knuckle_radial  PC3
-    35,  // 13 pinky_knuckle_ulnar   PC2
-    36,  // 14 pinky_tendon          PC1
+    24,  //  0 thumb_rotation        TR  (TRN, line 181)
+    47,  //  1 thumb_flexor          TO  (TON, line 178)
+    46,  //  2 thumb_tip_flexor      TT  (TTN, line 180)
+    50,  //  3 index_knuckle_radial  FO  (FON, line 162)
+    51,  //  4 index_knuckle_ulnar   FI  (FII, line 163)
+    48,  //  5 index_tendon          FT  (FTN, line 164)
+    52,  //  6 middle_knuckle_radial MO  (MON, line 166)
+    53,  //  7 middle_knuckle_ulnar  MI  (MIN, line 167)
+    49,  //  8 middle_tendon         MT  (MTN, line 168)
+    31,  //  9 ring_knuckle_radial   RI  (RII, line 171)
+    30,  // 10 ring_knuckle_ulnar    RO  (ROI, line 170)
+    26,  // 11 ring_tendon           RT  (RTI, line 172)
+    29,  // 12 pinky_knuckle_radial  LI  (LII, line 175)
+    28,  // 13 pinky_knuckle_ulnar   LO  (LON, line 174)
+    27,  // 14 pinky_tendon          LT  (LTI, line 176)
 };
 
-struct ServoLimits {
+// typedef: the simulator host includes this file as C.
+typedef struct ServoLimits {
   uint16_t min_tenths;   // lowest horn target accepted, tenths of a degree
   uint16_t max_tenths;   // highest horn target accepted
   uint16_t safe_tenths;  // slack angle: the cable released, so the springs open the finger
-};
+} ServoLimits;
 
 // BEGIN GENERATED LIMITS: `theta-sim firmware-limits --device-id sim` writes this
 // table from theta_sim/data/calibration.json (min_deg / max_deg x 10). The safe angle is the end of travel

@@ -1,6 +1,11 @@
-// Servo pulses without the Servo library (Debian's Arduino packages carry none): two 16-bit timers, each stepping
-// through its group of servos as the Servo library does. Timer1 drives servos 0..7, Timer3 servos 8..14; within a
-// 20 ms frame each servo's pulse follows the previous one's, then the line rests until the frame ends.
+// Servo pulses without the Servo library (Debian's Arduino packages carry none), on Timer1 alone. The 15 servos
+// form two groups (0..7 and 8..14: fifteen pulses of up to 2.3 ms do not fit one 20 ms frame); within a frame each
+// servo's pulse follows the previous one's in its group, then the line rests until the frame ends.
+//
+// Every edge lands on its timer tick whatever delayed the interrupt: the compare match fires LEAD_US before the
+// edge and the interrupt polls the timer until the edge's tick, then writes the pins. The stock DexHand's wiring
+// (hand_config.h) puts only one servo on an output-compare pin, so hardware edges cannot serve the hand; this
+// serves every pin alike. firmware/README.md ("Servo pulses") gives the bound and the measured error.
 #ifndef THETA_SERVO_PULSES_H
 #define THETA_SERVO_PULSES_H
 
@@ -8,11 +13,18 @@
 
 #include "hand_config.h"
 
-// Sets the pins as outputs and starts the pulses at these targets (tenths of a degree, 0..1800).
-void servo_pulses_begin(const uint8_t pins[NUM_SERVOS], const uint16_t targets_tenths[NUM_SERVOS]);
+// Sets the pins as outputs and starts the pulses at these targets (tenths of a degree, 0..1800); no pulse will
+// ever leave these limits.
+void servo_pulses_begin(const uint8_t pins[NUM_SERVOS], const ServoLimits limits[NUM_SERVOS],
+                        const uint16_t targets_tenths[NUM_SERVOS]);
 
-// New targets for every servo at once (tenths of a degree, 0..1800 -> PULSE_MIN_US..PULSE_MAX_US); each takes
-// effect from its next pulse, never halfway through one.
+// New targets for every servo (tenths of a degree, 0..1800 -> PULSE_MIN_US..PULSE_MAX_US); each takes effect
+// from the servo's next pulse, never halfway through one. Whatever the target, a pulse never leaves its servo's
+// limits: each is held PULSE_GUARD_TICKS inside them, more than the edges' worst error.
 void servo_pulses_set(const uint16_t targets_tenths[NUM_SERVOS]);
+
+// The longest the compare interrupt has waited to run since start-up, in timer ticks (0.5 us): the bound holds
+// while it stays under the lead (40 us). A debugger, or the simulator host at exit, reads it.
+extern "C" volatile uint16_t servo_pulses_max_latency_ticks;
 
 #endif  // THETA_SERVO_PULSES_H

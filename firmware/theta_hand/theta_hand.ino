@@ -58,7 +58,9 @@ static void handle_frame() {
     last_seq = parser.seq();  // only a valid frame's number: a corrupted frame's may be the corrupted byte
   }
   send_ack(parser.seq(), status);
-  if (status == theta::STATUS_BAD_CRC) parser.rescan();  // a good frame may begin inside the bad one
+  // A rejected candidate may be noise that met a sync pair (a bad CRC, or a CRC right by chance with a wrong
+  // version): a good frame may begin inside it.
+  if (status != theta::STATUS_OK && status != theta::STATUS_CLAMPED) parser.rescan();
 }
 
 static void check_watchdog() {
@@ -71,27 +73,29 @@ static void check_watchdog() {
 
 void setup() {
   for (uint8_t i = 0; i < NUM_SERVOS; i++) applied[i] = SERVO_LIMITS[i].safe_tenths;
-  servo_pulses_begin(SERVO_PINS, applied);
+  servo_pulses_begin(SERVO_PINS, SERVO_LIMITS, applied);
   Serial.begin(SERIAL_BAUD);
   send_ack(0, theta::STATUS_BOOT);
 }
 
-// A host writes a frame in one go: 38 bytes take 3.3 ms at 115200 baud, so bytes arrive ~87 us apart. A gap of
-// several milliseconds inside a frame means the rest was lost (or the length byte was corrupted), and waiting for
-// the missing bytes would swallow the next good frame; start over instead.
+// A host writes a frame in one go: 38 bytes take 3.3 ms at 115200 baud, so bytes arrive ~87 us apart. A frame
+// begun but still incomplete when the line has been quiet for several milliseconds will not be completed: either
+// its rest was lost or its length byte was noise. Its bytes are scanned again (a good frame may sit inside) and
+// the parser starts over, instead of swallowing the next frame.
 static const uint16_t FRAME_GAP_US = 5000;
 
 void loop() {
   static uint32_t last_byte_us = 0;
   for (;;) {
     uint8_t byte;
-    if (parser.replaying()) {  // bytes of a frame that failed its CRC, scanned again before anything new
+    if (parser.replaying()) {  // bytes of a rejected or expired frame, scanned again before anything new
       byte = parser.next_replayed();
     } else if (Serial.available() > 0) {
-      uint32_t now = micros();
-      if ((uint32_t)(now - last_byte_us) > FRAME_GAP_US) parser.reset();
-      last_byte_us = now;
+      last_byte_us = micros();
       byte = (uint8_t)Serial.read();
+    } else if (parser.pending() && (uint32_t)(micros() - last_byte_us) > FRAME_GAP_US) {
+      parser.expire();  // only with nothing buffered: bytes still in the buffer arrived before the gap's end
+      continue;
     } else {
       break;
     }

@@ -49,12 +49,19 @@ bool Parser::feed(uint8_t byte) {
   }
 }
 
-void Parser::rescan() {
+void Parser::rescan() { queue_again(total_); }
+
+void Parser::expire() {
+  queue_again(pos_);
+  pos_ = 0;
+}
+
+void Parser::queue_again(uint8_t frame_len) {
   // The frame's bytes came from the queue if one was being replayed, so frame[1..] and the queue's unread rest
   // together are at most the queue's length less one: the new queue always fits.
   uint8_t next[sizeof(replay_)];
   uint8_t n = 0;
-  for (uint8_t i = 1; i < total_; i++) next[n++] = buf_[i];
+  for (uint8_t i = 1; i < frame_len; i++) next[n++] = buf_[i];
   while (replaying() && n < sizeof(next)) next[n++] = next_replayed();
   for (uint8_t i = 0; i < n; i++) replay_[i] = next[i];
   replay_len_ = n;

@@ -50,12 +50,15 @@ class Parser {
  public:
   Parser() : pos_(0), total_(0), replay_len_(0), replay_pos_(0) {}
   bool feed(uint8_t byte);
-  void reset() { pos_ = 0; }
 
-  // The whole frame just returned failed its CRC: its length byte may be the corrupted one, and a real frame may
-  // start inside it (noise right before a frame, no gap). Queue its bytes after the first sync byte (and what was
-  // still queued) to be fed again before any new byte: replaying() / next_replayed().
+  // The whole frame just returned was rejected (a bad CRC, say): its length byte may be noise, and a real frame
+  // may start inside it (noise right before a frame, no gap). Queue its bytes after the first sync byte (and what
+  // was still queued) to be fed again before any new byte: replaying() / next_replayed().
   void rescan();
+  // The line went quiet with a frame still incomplete: its length byte may be noise claiming bytes that will never
+  // come, with a whole frame inside what did come. Queue those bytes after the first sync byte, as rescan() does.
+  void expire();
+  bool pending() const { return pos_ > 0; }  // a frame is begun but not yet whole
   bool replaying() const { return replay_pos_ < replay_len_; }
   uint8_t next_replayed() { return replay_[replay_pos_++]; }
 
@@ -72,6 +75,7 @@ class Parser {
   uint8_t total_;  // the current frame's length in bytes, once its length byte has arrived
   uint8_t replay_[HEADER_LEN + MAX_PAYLOAD + CRC_LEN];  // bytes to scan again (rescan)
   uint8_t replay_len_, replay_pos_;
+  void queue_again(uint8_t frame_len);  // buf_[1..frame_len) and the queue's unread rest become the queue
 };
 
 // The status a whole frame earns before its content is acted on: BAD_CRC, BAD_VERSION, BAD_TYPE or BAD_LENGTH
