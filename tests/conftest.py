@@ -19,17 +19,28 @@ from theta_sim.actuation.sim import SimHand
 
 @register_backend("recording")
 class RecordingHand(Hand):
-    """Keeps every horn vector it is sent; read() answers with the joint angles those horns stand for."""
+    """Keeps every horn vector it is sent; read() answers with the joint angles those horns stand for. Its clock is
+    simulated: only settle() moves it."""
 
     default_device_id = "sim"
+    clock = "simulated"
 
     @dataclass(frozen=True)
     class Config:
-        pass
+        slew_deg_per_s: float | None = None
 
     def __init__(self, config=None, calibration=None) -> None:
-        super().__init__(calibration)
+        config = config or self.Config()
+        super().__init__(calibration, slew_deg_per_s=config.slew_deg_per_s)
         self.written: list[np.ndarray] = []
+        self._now = 0.0
+
+    @property
+    def time(self) -> float:
+        return self._now
+
+    def settle(self, seconds: float) -> None:
+        self._now += seconds
 
     def _connect(self) -> None:
         pass

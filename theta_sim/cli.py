@@ -60,7 +60,9 @@ def cmd_pose(args) -> None:
     with create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options) as hand:
         report = drive_to(hand, angles, args.settle)
         if args.png:
-            _write_pose_png(hand, args.png, label)
+            if hand.simulation() is None:
+                raise CommandError(f"--png needs the simulated hand; backend {hand.backend!r} has no cameras")
+            _write_pose_png(*hand.simulation(), args.png, label)
     if args.json:
         print(json.dumps(report.as_dict(), indent=2))
     else:
@@ -79,7 +81,7 @@ def _pose_operator(args, angles, label: str, gesture_name: str) -> None:
     with OperatorHand(args.side) as operator:
         report = pose_operator(operator, angles, gesture_name)
         if args.png:
-            _write_pose_png(operator, args.png, label)
+            _write_pose_png(operator.model, operator.data, args.png, label)
     if args.json:
         print(json.dumps(report.as_dict(), indent=2))
     else:
@@ -95,14 +97,12 @@ def _pose_operator(args, angles, label: str, gesture_name: str) -> None:
         print(f"wrote {args.png}", file=sys.stderr)
 
 
-def _write_pose_png(hand, path: Path, label: str) -> None:
+def _write_pose_png(model, data, path: Path, label: str) -> None:
     from theta_sim.render.sheets import side_by_side, write_png
     from theta_sim.render.views import ThreeViewRenderer
 
-    if getattr(hand, "model", None) is None:
-        raise CommandError(f"--png needs the simulated hand; backend {hand.backend!r} has no cameras")
-    with ThreeViewRenderer(hand.model) as renderer:
-        write_png(path, side_by_side(renderer.render(hand.data), label))
+    with ThreeViewRenderer(model) as renderer:
+        write_png(path, side_by_side(renderer.render(data), label))
 
 
 def _print_pose_table(report, label: str) -> None:

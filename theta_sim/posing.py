@@ -25,7 +25,7 @@ class PoseReport:
     command: np.ndarray  # the 15 interior degrees as asked for, before any clamping
     sent: Sent
     reached: np.ndarray | None  # 15 interior degrees measured (twin) or acknowledged (hardware); None: unknown
-    settled_s: float  # simulated seconds actually advanced (whole physics steps)
+    settled_s: float  # seconds held on the hand's clock (simulated: whole physics steps; or wall time)
 
     def as_dict(self) -> dict:
         """The JSON of ``theta-sim pose --json``: joint names, then angle lists in that order, and the servos."""
@@ -42,15 +42,13 @@ class PoseReport:
 
 
 def drive_to(hand: Hand, command: Command, settle_s: float = DEFAULT_SETTLE_S) -> PoseReport:
-    """Send the command, let a simulated hand settle for ``settle_s`` of simulated time, then read it back."""
+    """Send the command, hold it for ``settle_s`` on the hand's clock, then read it back."""
     if isinstance(settle_s, bool) or not isinstance(settle_s, Real) or not math.isfinite(settle_s) or settle_s < 0:
         raise CommandError(f"settle time must be a finite number of seconds >= 0, got {settle_s!r}")
     command = parse_command(command)
     sent = hand.send(command)
-    settle = getattr(hand, "settle", None)  # only the twin has simulated time to advance
-    started = getattr(hand, "time", 0.0)
-    if settle is not None:
-        settle(settle_s)
+    started = hand.time
+    hand.settle(settle_s)  # simulated time on the twin; wall time, heartbeats sent, on hardware
     # A hand whose protocol has no acknowledgements (the stock firmware) cannot say where it is.
-    reached = hand.read() if getattr(hand, "reports_pose", True) else None
-    return PoseReport(command, sent, reached, getattr(hand, "time", 0.0) - started)
+    reached = hand.read() if hand.reports_pose else None
+    return PoseReport(command, sent, reached, hand.time - started)

@@ -103,14 +103,26 @@ class Sent:
 
 
 class Hand(ABC):
-    """A DexHand, simulated or real. Use as a context manager, or call connect() / disconnect()."""
+    """A DexHand, simulated or real. Use as a context manager, or call connect() / disconnect().
 
-    backend: ClassVar[str] = ""  # set by @register_backend
+    What a backend can do is part of the interface, never probed: ``clock`` says whether ``time`` and ``settle()``
+    are simulated (the twin) or wall-clock (hardware); ``reports_pose`` whether ``read()`` knows the pose;
+    ``simulation()`` gives the MuJoCo model and data where there are any (for cameras). Every backend honours the
+    slew limit ``slew_deg_per_s``, measured on its own clock.
+    """
+
+    backend: ClassVar[str] = ""  # the registry name ("sim", "serial")
     default_device_id: ClassVar[str] = DEFAULT_DEVICE_ID  # calibration entry used when none is given
+    clock: ClassVar[str] = "wall"  # "simulated": time passes only in settle(); "wall": it passes anyway
 
-    def __init__(self, calibration: Calibration | None = None) -> None:
+    def __init__(self, calibration: Calibration | None = None, *, slew_deg_per_s: float | None = None) -> None:
+        if slew_deg_per_s is not None and not (isinstance(slew_deg_per_s, Real) and slew_deg_per_s > 0
+                                               and math.isfinite(slew_deg_per_s)):
+            raise BackendError(f"slew limit must be a finite number > 0 deg/s, got {slew_deg_per_s!r}")
         self.calibration = calibration or load_calibration(self.default_device_id)
         self.servo_map = ServoMap(self.calibration)
+        self.slew_deg_per_s = slew_deg_per_s
+        self._slew_from: tuple[float, np.ndarray] | None = None  # (time, horns) the hand is known to hold
         self._connected = False
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
@@ -153,8 +165,9 @@ class Hand(ABC):
         servos = self.servo_map.clamp(horn_deg)
         changed = ~np.isclose(horn_deg, servos, rtol=0.0, atol=1e-9)
         clamped = tuple(name for name, moved in zip(SERVO_NAMES, changed) if moved)
-        servos = self.servo_map.clamp(self._shape(servos))  # whatever a backend shapes, the range holds
+        servos = self.servo_map.clamp(self._slew(servos))  # whatever the limit shapes, the range holds
         self._write_servos(servos)
+        self._holding(servos)
         return Sent(servos, self.servo_map.joint_angles(servos), clamped_servos=clamped)
 
     def slack(self) -> Sent:
@@ -166,9 +179,41 @@ class Hand(ABC):
         if not self._connected:
             raise BackendError(f"{type(self).__name__} is not connected; call connect() or use 'with'")
 
-    def _shape(self, horn_deg: np.ndarray) -> np.ndarray:
-        """A backend's last word on clamped targets before they go out (the serial slew limit); must stay in range."""
-        return horn_deg
+    def _slew(self, horn_deg: np.ndarray) -> np.ndarray:
+        """No servo moves faster than slew_deg_per_s (on the hand's clock) from the pose the hand is known to hold.
+
+        That pose is the last one sent, or what the hardware last confirmed holding (``_holding``); with none known
+        (a twin just connected) the first command goes out as it is.
+        """
+        if self.slew_deg_per_s is None or self._slew_from is None:
+            return horn_deg
+        then, previous = self._slew_from
+        step = self.slew_deg_per_s * max(0.0, self.time - then)
+        return previous + np.clip(horn_deg - previous, -step, step)  # between two in-range targets
+
+    def _holding(self, horn_deg: np.ndarray) -> None:
+        """The hand holds these horn angles now: where the next command's slew starts."""
+        self._slew_from = (self.time, np.array(horn_deg, dtype=float))
+
+    # -- capabilities -------------------------------------------------------------------------------------------
+    @property
+    def reports_pose(self) -> bool:
+        """Whether read() knows the pose (a protocol without acknowledgements cannot)."""
+        return True
+
+    def simulation(self):
+        """(MuJoCo model, data) of a simulated hand, for cameras; None for hardware."""
+        return None
+
+    @property
+    @abstractmethod
+    def time(self) -> float:
+        """Seconds on the hand's clock (simulated for the twin, monotonic wall time for hardware)."""
+
+    @abstractmethod
+    def settle(self, seconds: float) -> None:
+        """Hold the pose for ``seconds`` on the hand's clock: the twin steps its physics, hardware waits (and keeps
+        its watchdog fed)."""
 
     # -- what a backend implements ------------------------------------------------------------------------------
     @abstractmethod

@@ -1,42 +1,63 @@
-"""Backends register by name; ``create_hand('sim', ...)`` builds one from its own config dataclass."""
+"""Backends by name; ``create_hand('sim', ...)`` builds one from its own config dataclass.
+
+The built-in backends are named here by module and class and imported on first use, so that a backend's heavy
+dependency (mujoco, pyserial) loads only when it is used, and so that no backend module imports this one (the
+registry depends on the backends, never the other way round). ``register_backend`` adds a backend of your own.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable
 
 from theta_sim.actuation.calibration import load_calibration
 from theta_sim.actuation.hand import Hand
 from theta_sim.errors import BackendError
 
-_BACKENDS: dict[str, type[Hand]] = {}
+_BUILTIN: dict[str, str] = {
+    "sim": "theta_sim.actuation.sim:SimHand",
+    "serial": "theta_sim.actuation.serial_hand:SerialHand",
+}
+_REGISTERED: dict[str, type[Hand]] = {}
+
+
+def _checked(name: str, cls: type) -> type[Hand]:
+    if not (isinstance(cls, type) and issubclass(cls, Hand)):
+        raise BackendError(f"backend {name!r}: {cls!r} is not a Hand")
+    if not dataclasses.is_dataclass(getattr(cls, "Config", None)):
+        raise BackendError(f"backend {cls.__name__} needs a Config dataclass")
+    if cls.backend != name:
+        raise BackendError(f"backend {name!r}: {cls.__name__}.backend is {cls.backend!r}")
+    return cls
 
 
 def register_backend(name: str) -> Callable[[type[Hand]], type[Hand]]:
-    """Class decorator: ``@register_backend('sim')``. The class must define a ``Config`` dataclass."""
+    """Class decorator for a backend of your own: ``@register_backend('mine')``. The class must define a ``Config``
+    dataclass; its ``backend`` attribute becomes ``name``."""
 
     def register(cls: type[Hand]) -> type[Hand]:
-        if name in _BACKENDS and _BACKENDS[name] is not cls:
-            raise BackendError(f"backend {name!r} is already registered by {_BACKENDS[name].__name__}")
-        if not dataclasses.is_dataclass(getattr(cls, "Config", None)):
-            raise BackendError(f"backend {cls.__name__} needs a Config dataclass")
+        taken = _REGISTERED.get(name)
+        if name in _BUILTIN or (taken is not None and taken is not cls):
+            raise BackendError(f"backend {name!r} is already registered")
         cls.backend = name
-        _BACKENDS[name] = cls
+        _REGISTERED[name] = _checked(name, cls)
         return cls
 
     return register
 
 
 def backend_names() -> tuple[str, ...]:
-    _load_builtin_backends()
-    return tuple(sorted(_BACKENDS))
+    return tuple(sorted({*_BUILTIN, *_REGISTERED}))
 
 
 def backend_class(name: str) -> type[Hand]:
-    _load_builtin_backends()
-    if name not in _BACKENDS:
-        raise BackendError(f"unknown backend {name!r}; available: {', '.join(sorted(_BACKENDS))}")
-    return _BACKENDS[name]
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    if name not in _BUILTIN:
+        raise BackendError(f"unknown backend {name!r}; available: {', '.join(backend_names())}")
+    module, _, attribute = _BUILTIN[name].partition(":")
+    return _checked(name, getattr(importlib.import_module(module), attribute))
 
 
 def create_hand(name: str, *, device_id: str | None = None, calibration_file=None, **options) -> Hand:
@@ -48,8 +69,3 @@ def create_hand(name: str, *, device_id: str | None = None, calibration_file=Non
         raise BackendError(f"backend {name!r} has no option(s) {unknown}; its options: {', '.join(sorted(fields))}")
     calibration = load_calibration(device_id or cls.default_device_id, calibration_file)
     return cls(cls.Config(**options), calibration)
-
-
-def _load_builtin_backends() -> None:
-    # Imported here, not at module top, so that a backend's heavy dependency (mujoco, pyserial) loads only when used.
-    from theta_sim.actuation import serial_hand, sim  # noqa: F401

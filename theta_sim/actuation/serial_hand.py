@@ -22,7 +22,6 @@ import numpy as np
 from theta_sim.actuation import protocols
 from theta_sim.actuation.calibration import Calibration
 from theta_sim.actuation.hand import Hand
-from theta_sim.actuation.registry import register_backend
 from theta_sim.errors import BackendError
 
 DEFAULT_BAUD = 115200  # stock DexHand firmware and ours (REFERENCE section 3)
@@ -50,9 +49,10 @@ class LinkStats:
     statuses: list[str] = field(default_factory=list)  # status of every ACK, newest last (bounded)
 
 
-@register_backend("serial")
 class SerialHand(Hand):
     """A real hand on a serial port (a device path or any pyserial URL: ``loop://``, ``socket://host:port``)."""
+
+    backend = "serial"
 
     # The firmware's limits table (firmware/theta_hand/hand_config.h) is generated from the same entry: host and
     # hand must agree on every servo's range. A real hand gets its own entry in both places.
@@ -71,8 +71,9 @@ class SerialHand(Hand):
         slew_deg_per_s: float | None = None  # largest horn speed sent, per servo; None: as fast as commanded
 
     def __init__(self, config: Config | None = None, calibration: Calibration | None = None) -> None:
-        super().__init__(calibration)
-        self.config = config or self.Config()
+        config = config or self.Config()
+        super().__init__(calibration, slew_deg_per_s=config.slew_deg_per_s)
+        self.config = config
         if not self.config.port:
             raise BackendError("the serial backend needs a port (--port /dev/ttyACM0, or a pyserial URL); "
                                "`theta-sim ports` lists them")
@@ -85,13 +86,10 @@ class SerialHand(Hand):
         self._seq = 0
         self._last_ack: protocols.Ack | None = None
         self._booted = False
-        self._slew_from: tuple[float, np.ndarray] | None = None  # (time, horns) the hand last confirmed holding
-        if self.config.slew_deg_per_s is not None and not self.config.slew_deg_per_s > 0:
-            raise BackendError(f"slew limit must be > 0 deg/s, got {self.config.slew_deg_per_s}")
 
     @property
     def reports_pose(self) -> bool:
-        return self.config.protocol == "theta"
+        return self.config.protocol == "theta"  # dexhand-v1 has no acknowledgements
 
     # -- the port -----------------------------------------------------------------------------------------------
     def _open(self):
@@ -120,24 +118,16 @@ class SerialHand(Hand):
         if self.config.protocol == "dexhand-v1":
             self._write(protocols.encode_dexhand_v1(self.servo_map.joint_angles(horn_deg)))
             self.stats.sent += 1
-            self._slew_from = (time.monotonic(), horn_deg)
             return
         ack = self._exchange(protocols.encode_command(self._next_seq(), horn_deg))
         if ack.status == protocols.Status.CLAMPED:
             self.stats.clamped_by_firmware += 1
 
-    def _shape(self, horn_deg: np.ndarray) -> np.ndarray:
-        """Apply the slew limit: no servo moves faster than slew_deg_per_s from what the hand last confirmed.
-
-        The reference is the targets of the last ACK (the connect heartbeat's, a watchdog's or a reboot's safe pose
-        included), so the first command and the first after a release are limited too; dexhand-v1, which never
-        answers, slews from what was last sent.
-        """
-        if self.config.slew_deg_per_s is None or self._slew_from is None:
-            return horn_deg
-        then, previous = self._slew_from
-        step = self.config.slew_deg_per_s * (time.monotonic() - then)
-        return previous + np.clip(horn_deg - previous, -step, step)  # between two in-range targets
+    def _holding(self, horn_deg: np.ndarray) -> None:
+        # theta: the slew starts from what the firmware's last ACK says it holds (the connect heartbeat's, a
+        # watchdog's or a reboot's safe pose included, see _note); dexhand-v1 never answers: from what was sent.
+        if self.config.protocol == "dexhand-v1":
+            super()._holding(horn_deg)
 
     HEARTBEAT_PERIOD_S = 0.1  # well inside the firmware's 500 ms watchdog
 
@@ -244,7 +234,7 @@ class SerialHand(Hand):
             # A BOOT after we have heard from the firmware means it restarted under us (reset, brown-out).
             self.stats.firmware_restarts += int(self._booted or self._last_ack is not None)
             self._booted = True
-            self._slew_from = (time.monotonic(), np.array(ack.applied_deg))  # it holds its safe pose now
+            super()._holding(np.array(ack.applied_deg))  # it holds its safe pose now
             return
         if ack.status not in (protocols.Status.OK, protocols.Status.CLAMPED, protocols.Status.WATCHDOG):
             return  # a rejection: its sequence number may itself be the corrupted byte, and nothing moved
@@ -255,7 +245,7 @@ class SerialHand(Hand):
             self.stats.lost += skipped if skipped < 128 else 0  # a repeat or an older ACK is not a loss
         self.stats.acked += 1
         self._last_ack = ack
-        self._slew_from = (time.monotonic(), np.array(ack.applied_deg))
+        super()._holding(np.array(ack.applied_deg))
 
     def _reconnect(self) -> None:
         """Reopen the port with exponential backoff (0.1 s doubling to 2 s) until reconnect_give_up_s."""

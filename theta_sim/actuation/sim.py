@@ -11,26 +11,28 @@ import numpy as np
 
 from theta_sim.actuation.calibration import Calibration
 from theta_sim.actuation.hand import Hand
-from theta_sim.actuation.registry import register_backend
 from theta_sim.errors import CommandError
 from theta_sim.joints import ABDUCTION_JOINT_NAMES, JOINT_NAMES, flexion_rad_to_interior_deg
 from theta_sim.twin.dimensions import SERVO_NAMES
 from theta_sim.twin.model import SCENE_XML, import_mujoco, load_model
 
 
-@register_backend("sim")
 class SimHand(Hand):
     """The digital twin. ``send()`` sets the servo targets; ``step()`` / ``settle()`` advance simulated time."""
 
+    backend = "sim"
     default_device_id = "sim"
+    clock = "simulated"
 
     @dataclass(frozen=True)
     class Config:
         scene: Path = SCENE_XML  # any MJCF that includes dexhand_right.xml
+        slew_deg_per_s: float | None = None  # largest horn speed, per servo, in simulated time; None: unlimited
 
     def __init__(self, config: Config | None = None, calibration: Calibration | None = None) -> None:
-        super().__init__(calibration)
-        self.config = config or self.Config()
+        config = config or self.Config()
+        super().__init__(calibration, slew_deg_per_s=config.slew_deg_per_s)
+        self.config = config
         self.model = None
         self.data = None
 
@@ -67,6 +69,7 @@ class SimHand(Hand):
         self._require_connected()
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
+        self._slew_from = None  # time went back to zero; the slack pose has no command to slew from
 
     def read(self) -> np.ndarray:
         """Measured interior angles of the 15 joints, in JOINT_NAMES order."""
@@ -81,3 +84,6 @@ class SimHand(Hand):
     @property
     def time(self) -> float:
         return float(self.data.time) if self.data is not None else 0.0
+
+    def simulation(self):
+        return (self.model, self.data) if self.data is not None else None
