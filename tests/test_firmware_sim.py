@@ -467,7 +467,9 @@ def test_watchdog_goes_to_the_safe_pose(hand):
 @pytest.mark.parametrize("hex_frame", [
     "a55a01019d1e8403bc02bc02e803e803b004e803ef011e05f401f401f401f401f401f401ff3d",
     "a55a01015d1e5802580258025802580258025802b8026400f401f401f401f401f401f4017437",
-], ids=["middle_tendon_at_its_maximum", "middle_tendon_at_its_minimum"])
+    # Every servo at its maximum: 15 pulses one after another take longer than 20 ms, so frames follow at once.
+    frame(COMMAND, 0x42, command_payload(HI)).hex(),
+], ids=["middle_tendon_at_its_maximum", "middle_tendon_at_its_minimum", "every_servo_at_its_maximum"])
 def test_pulses_stay_inside_the_limits_under_serial_load(hand, hex_frame):
     """Issue 11, finding 1: with edges written whenever the interrupt ran, these targets at a limit came out 16 us
     above the maximum and 18 us below the minimum while frames streamed in. Every edge now lands on its tick."""

@@ -7,7 +7,9 @@
  *   which in Debian's simavr 1.6 stops reading after its input fifo once overflows). The host prints one line
  *   "PTY /dev/pts/N" on stdout and flushes it; open that path at 115200 baud (any baud works: it is a pty), or the
  *   symlink LINK (default /tmp/simavr-uart0, removed at exit). Everything printed after that line goes to stderr.
- *   Bytes reach the simulated UART no faster than its baud rate allows, as on the wire.
+ *   Bytes reach the simulated UART no faster than its baud rate allows, as on the wire. The host keeps the pty
+ *   open, so what the firmware says while no client has it open (BOOT, say) waits there, up to ~8 KiB, for the
+ *   next client: flush the input on opening to skip it.
  * - With -w the simulation starts only once a line arrives on stdin.
  * - The simulation is paced to real time unless -f is given, when it runs as fast as the CPU allows: simulated
  *   time never runs ahead of wall time, and when the CPU cannot keep up it stays behind by at most ~20 ms instead
@@ -239,13 +241,7 @@ static avr_cycle_count_t pty_poll(struct avr_t *a, avr_cycle_count_t when, void 
       n++;
     }
     ssize_t written = write(bridge.master, chunk, n);
-    if (written <= 0) {
-      if (bridge.to_pty.count == BRIDGE_BUFFER) { /* nobody reads: keep the newest bytes */
-        ring_take(&bridge.to_pty);
-        bridge.dropped++;
-      }
-      break;
-    }
+    if (written <= 0) break; /* the pty is full (nobody reads): the bytes wait; once the ring fills, new ones drop */
     for (ssize_t i = 0; i < written; i++) ring_take(&bridge.to_pty);
   }
   return when + PTY_POLL_CYCLES;

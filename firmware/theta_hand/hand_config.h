@@ -15,7 +15,7 @@
 #define NUM_SERVOS 15
 
 // Servo pulse: horn angle 0..180 deg -> 700..2300 us (Emax ES3352-class micro servos, shared/REFERENCE.md
-// section 2), one pulse per servo every 20 ms (50 Hz).
+// section 2), one pulse per servo every 20 ms (50 Hz), or as often as the 15 pulses one after another allow.
 #define PULSE_MIN_US 700
 #define PULSE_MAX_US 2300
 #define ANGLE_MAX_TENTHS 1800

@@ -11,9 +11,6 @@ const uint8_t TICKS_PER_US = (uint8_t)(F_CPU / 8 / 1000000UL);
 const uint16_t FRAME_TICKS = (uint16_t)((uint32_t)FRAME_US * TICKS_PER_US);
 const uint16_t PULSE_MIN_TICKS = (uint16_t)PULSE_MIN_US * TICKS_PER_US;
 const uint32_t PULSE_SPAN_TICKS = (uint32_t)(PULSE_MAX_US - PULSE_MIN_US) * TICKS_PER_US;
-const uint8_t GROUP_A_FIRST = 0, GROUP_A_COUNT = 8;  // at most 8 x 2.3 ms = 18.4 ms per frame
-const uint8_t GROUP_B_FIRST = 8, GROUP_B_COUNT = NUM_SERVOS - 8;
-
 // The compare match comes LEAD_TICKS before an edge. What can hold the interrupt off is one other interrupt
 // (Timer1's compare outranks the UART's and Timer0's: the ATmega2560 serves pending interrupts in vector order)
 // or one section with interrupts off, each a few dozen instructions. In simavr under the fuzz stream
@@ -22,34 +19,37 @@ const uint16_t LEAD_TICKS = 40 * TICKS_PER_US;
 // An edge nearer than this is waited for at once: a compare match set on a tick already past would come a whole
 // counter cycle (32 ms) late.
 const int16_t REARM_TICKS = LEAD_TICKS + 16 * TICKS_PER_US;
-// The two groups' edges this close are written in one pass, the second right after the first one's pin writes
-// (about 1 us) rather than after its bookkeeping (several us).
-const uint16_t COINCIDENT_TICKS = 20 * TICKS_PER_US;
 // A pulse rises about 11 cycles after the previous one's fall (the second of the two pin writes) but falls on
 // its tick: scheduled one tick (8 cycles) longer, it comes out within a few cycles of its length on average.
 const uint16_t RAISE_DELAY_TICKS = 1;
-// How far inside its limits every pulse is held: more than an edge's worst error, the poll loop's exit (one
-// iteration, under 1 us) plus one coincident write (under 1 us).
+// The shortest rest between frames: the next frame's first edge must come after this bookkeeping is done.
+const uint16_t REST_MIN_TICKS = 100 * TICKS_PER_US;
+// How far inside its limits every pulse is held: more than the worst error of a pulse's two edges, the poll
+// loop's exit (under 0.6 us) on each (measured: firmware/README.md, "Servo pulses").
 const uint16_t PULSE_GUARD_TICKS = 2 * TICKS_PER_US;
+
+// Ticks are compared as signed 16-bit differences: the longest wait, the rest after the shortest pulses, must stay
+// under 32768 ticks less the lead.
+static_assert(FRAME_TICKS - NUM_SERVOS * (uint32_t)PULSE_MIN_TICKS < 32768u - REARM_TICKS,
+              "the rest between frames is too long for 16-bit tick differences");
 
 struct Pin {
   volatile uint8_t* port;
   uint8_t mask;
 };
 
-struct Group {
-  uint8_t first, count;
-  int8_t current;      // servo (within the group) whose pulse is high, -1 in the rest between frames
-  uint16_t next_edge;  // tick of the group's next edge
-  uint16_t used;       // ticks of the frame spent on pulses so far
+// The servos' pulses follow one another: the edge that ends servo i's pulse starts servo i + 1's.
+struct Chain {
+  int8_t current;      // servo whose pulse is high, -1 in the rest between frames
+  uint16_t next_edge;  // tick of the next edge
+  uint32_t used;       // ticks of the frame spent on pulses so far (15 pulses can exceed 16 bits of ticks)
   Pin lower, raise;    // the pins the next edge lowers and raises (mask 0: none)
 };
 
 Pin pins[NUM_SERVOS];
 uint16_t guard_min[NUM_SERVOS], guard_max[NUM_SERVOS];  // pulse ticks allowed, from the limits
 volatile uint16_t pulse_ticks[NUM_SERVOS];
-Group group_a;
-Group group_b;
+Chain chain;
 
 // target (tenths of a degree) -> pulse ticks, rounded down or up.
 uint16_t ticks_floor(uint16_t target_tenths) {
@@ -70,10 +70,13 @@ uint16_t ticks_for(uint8_t servo, uint16_t target_tenths) {
 
 void set_guards(const ServoLimits limits[NUM_SERVOS]) {
   for (uint8_t i = 0; i < NUM_SERVOS; i++) {
-    uint16_t lo = ticks_ceil(limits[i].min_tenths) + PULSE_GUARD_TICKS;
-    uint16_t hi = ticks_floor(limits[i].max_tenths) - PULSE_GUARD_TICKS;
-    if (lo > hi) {  // limits narrower than the guard: hold the middle
-      lo = hi = (uint16_t)((ticks_ceil(limits[i].min_tenths) + ticks_floor(limits[i].max_tenths)) / 2);
+    // A table out of order or beyond 180 deg (theta-sim firmware-limits never writes one) is read conservatively.
+    const uint16_t max_tenths = limits[i].max_tenths < ANGLE_MAX_TENTHS ? limits[i].max_tenths : ANGLE_MAX_TENTHS;
+    const uint16_t min_tenths = limits[i].min_tenths < max_tenths ? limits[i].min_tenths : max_tenths;
+    uint16_t lo = ticks_ceil(min_tenths) + PULSE_GUARD_TICKS;
+    uint16_t hi = ticks_floor(max_tenths) - PULSE_GUARD_TICKS;
+    if (lo > hi) {  // limits narrower than twice the guard: hold their middle, the guard not guaranteed
+      lo = hi = (uint16_t)((ticks_ceil(min_tenths) + ticks_floor(max_tenths)) / 2);
     }
     guard_min[i] = lo;
     guard_max[i] = hi;
@@ -81,51 +84,41 @@ void set_guards(const ServoLimits limits[NUM_SERVOS]) {
 }
 
 // The high pin goes low and, at the same instant, the next servo's pin goes high. The pins were chosen at the
-// previous edge, so these two writes are all there is to do on the tick.
-inline void write_edge(const Group& g) {
-  *g.lower.port &= ~g.lower.mask;
-  *g.raise.port |= g.raise.mask;
+// previous edge, so these two writes are all there is to do on the tick (a mask of 0 writes the port unchanged,
+// which keeps every edge's timing the same).
+inline void write_pins(const Pin& lower, const Pin& raise) {
+  *lower.port &= ~lower.mask;
+  *raise.port |= raise.mask;
 }
 
-// Moves the group past the edge just written: the pins of its next edge, and its tick. After the group's last
-// servo the next edge starts the next frame. Edges follow from the previous edge, not from when the interrupt ran,
-// so nothing ever stretches the frame.
-void advance(Group& g) {
-  g.current++;
-  if (g.current < (int8_t)g.count) {
-    const uint8_t servo = g.first + g.current;
-    const uint16_t ticks = pulse_ticks[servo] + RAISE_DELAY_TICKS;
-    g.next_edge += ticks;
-    g.used += ticks;
-    g.lower = pins[servo];
-    if (g.current + 1 < (int8_t)g.count) {
-      g.raise = pins[servo + 1];
+// Moves the chain past the edge just written: the pins of its next edge, and its tick. After the last servo the
+// next edge starts the next frame, 20 ms after this one began, or REST_MIN_TICKS after the last pulse if the pulses
+// took longer. Edges follow
+// from the previous edge, not from when the interrupt ran, so latency never moves one.
+void advance(Chain& c) {
+  c.current++;
+  if (c.current < (int8_t)NUM_SERVOS) {
+    const uint16_t ticks = pulse_ticks[c.current] + RAISE_DELAY_TICKS;
+    c.next_edge += ticks;
+    c.used += ticks;
+    c.lower = pins[c.current];
+    if (c.current + 1 < (int8_t)NUM_SERVOS) {
+      c.raise = pins[c.current + 1];
     } else {
-      g.raise.mask = 0;
+      c.raise.mask = 0;
     }
   } else {
-    g.current = -1;
-    g.next_edge += FRAME_TICKS - g.used;
-    g.used = 0;
-    g.lower.mask = 0;
-    g.raise = pins[g.first];
+    c.current = -1;
+    c.next_edge += c.used + REST_MIN_TICKS < FRAME_TICKS ? (uint16_t)(FRAME_TICKS - c.used) : REST_MIN_TICKS;
+    c.used = 0;
+    c.lower.mask = 0;
+    c.raise = pins[0];
   }
 }
 
 inline void wait_for(uint16_t tick) {
   while ((int16_t)(TCNT1 - tick) < 0) {
   }
-}
-
-void start_group(Group& g, uint8_t first, uint8_t count, uint16_t first_edge) {
-  g.first = first;
-  g.count = count;
-  g.current = -1;
-  g.next_edge = first_edge;
-  g.used = 0;
-  g.lower.port = pins[first].port;
-  g.lower.mask = 0;
-  g.raise = pins[first];
 }
 
 }  // namespace
@@ -137,22 +130,13 @@ ISR(TIMER1_COMPA_vect) {
   const uint16_t latency = TCNT1 - OCR1A;  // ticks since the compare match
   if (latency > servo_pulses_max_latency_ticks) servo_pulses_max_latency_ticks = latency;
   for (;;) {
-    const bool a_first = (int16_t)(group_a.next_edge - group_b.next_edge) <= 0;
-    Group& first = a_first ? group_a : group_b;
-    Group& second = a_first ? group_b : group_a;
-    if ((int16_t)(first.next_edge - TCNT1) > REARM_TICKS) {
-      OCR1A = first.next_edge - LEAD_TICKS;
+    if ((int16_t)(chain.next_edge - TCNT1) > REARM_TICKS) {
+      OCR1A = chain.next_edge - LEAD_TICKS;
       return;
     }
-    wait_for(first.next_edge);
-    write_edge(first);
-    const bool both = (uint16_t)(second.next_edge - first.next_edge) <= COINCIDENT_TICKS;
-    if (both) {
-      wait_for(second.next_edge);
-      write_edge(second);
-    }
-    advance(first);
-    if (both) advance(second);
+    wait_for(chain.next_edge);
+    write_pins(chain.lower, chain.raise);
+    advance(chain);
   }
 }
 
@@ -178,13 +162,17 @@ void servo_pulses_begin(const uint8_t servo_pins[NUM_SERVOS], const ServoLimits 
   servo_pulses_set(targets_tenths);
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     // Arduino's init() set Timer1 up for analogWrite(); take it over: normal mode, clock / 8, interrupt on
-    // compare A. Group B starts half a frame later so the groups' edges rarely meet.
+    // compare A.
     TCCR1A = 0;
     TCCR1B = 0;
     TCNT1 = 0;
-    start_group(group_a, GROUP_A_FIRST, GROUP_A_COUNT, 2 * LEAD_TICKS);
-    start_group(group_b, GROUP_B_FIRST, GROUP_B_COUNT, FRAME_TICKS / 2);
-    OCR1A = group_a.next_edge - LEAD_TICKS;
+    chain.current = -1;
+    chain.next_edge = 2 * LEAD_TICKS;
+    chain.used = 0;
+    chain.lower.port = pins[0].port;
+    chain.lower.mask = 0;
+    chain.raise = pins[0];
+    OCR1A = chain.next_edge - LEAD_TICKS;
     TIFR1 = _BV(OCF1A);
     TIMSK1 = _BV(OCIE1A);
     TCCR1B = _BV(CS11);

@@ -1,11 +1,13 @@
-// Servo pulses without the Servo library (Debian's Arduino packages carry none), on Timer1 alone. The 15 servos
-// form two groups (0..7 and 8..14: fifteen pulses of up to 2.3 ms do not fit one 20 ms frame); within a frame each
-// servo's pulse follows the previous one's in its group, then the line rests until the frame ends.
+// Servo pulses without the Servo library (Debian's Arduino packages carry none), on Timer1 alone. The 15 pulses
+// follow one another, each servo's starting as the previous one's ends; a frame starts every 20 ms, or as soon as
+// the last pulse ends when the 15 take longer (at every servo's maximum of hand_config.h, about 25 ms). The
+// Arduino Servo library that the stock DexHand sketch uses runs 12 servos on a timer the same way.
 //
-// Every edge lands on its timer tick whatever delayed the interrupt: the compare match fires LEAD_US before the
-// edge and the interrupt polls the timer until the edge's tick, then writes the pins. The stock DexHand's wiring
-// (hand_config.h) puts only one servo on an output-compare pin, so hardware edges cannot serve the hand; this
-// serves every pin alike. firmware/README.md ("Servo pulses") gives the bound and the measured error.
+// Every edge lands on its timer tick whatever delayed the interrupt: the compare match fires 40 us before the edge
+// and the interrupt polls the timer until the edge's tick, then writes the pins. One chain, so no two edges ever
+// meet. The stock DexHand's wiring (hand_config.h) puts only one servo on an output-compare pin, so hardware edges
+// cannot serve the hand; this serves every pin alike. firmware/README.md ("Servo pulses") gives the bound and the
+// measured error.
 #ifndef THETA_SERVO_PULSES_H
 #define THETA_SERVO_PULSES_H
 

@@ -58,9 +58,10 @@ static void handle_frame() {
     last_seq = parser.seq();  // only a valid frame's number: a corrupted frame's may be the corrupted byte
   }
   send_ack(parser.seq(), status);
-  // A rejected candidate may be noise that met a sync pair (a bad CRC, or a CRC right by chance with a wrong
-  // version): a good frame may begin inside it.
-  if (status != theta::STATUS_OK && status != theta::STATUS_CLAMPED) parser.rescan();
+  // A candidate with a bad CRC, or with a wrong version and a CRC right by chance, may be noise that met a sync
+  // pair, with a good frame beginning inside it (as the host's parser does). A well-formed frame of this version
+  // rejected for its type or length is a frame, and what it carries stays payload.
+  if (status == theta::STATUS_BAD_CRC || status == theta::STATUS_BAD_VERSION) parser.rescan();
 }
 
 static void check_watchdog() {
