@@ -43,7 +43,6 @@ def _load_gestures(args):
 
 
 def cmd_pose(args) -> None:
-    from theta_sim.actuation.registry import create_hand
     from theta_sim.gestures import find_gesture
     from theta_sim.posing import drive_to
 
@@ -54,10 +53,7 @@ def cmd_pose(args) -> None:
         angles, label, name = _parse_angles(args.angles), "custom angles", ""
     if args.hand == "operator":
         return _pose_operator(args, angles, label, name)
-    options = {name: getattr(args, name) for name in ("port", "baud", "protocol") if getattr(args, name) is not None}
-    if args.reconnect:
-        options["reconnect"] = True
-    with create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options) as hand:
+    with create_backend(args) as hand:
         report = drive_to(hand, angles, args.settle)
         if args.png:
             if hand.simulation() is None:
@@ -133,7 +129,7 @@ def cmd_gestures(args) -> None:
     print(f"wrote {path} ({len(gestures)} gestures)")
 
 
-def _parse_size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
     try:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -167,7 +163,7 @@ def cmd_render(args) -> None:
                            f"{GESTURE_CSV})")
     if gesture_csv is not None:
         load_gestures(gesture_csv)  # validate now: one clear line naming file, row and column
-    width, height = _parse_size(args.size)
+    width, height = parse_size(args.size)
     backgrounds = args.backgrounds.resolve() if args.backgrounds else None  # the same job from any directory
     operator = args.hand == "operator"
     if operator and args.settle is not None:
@@ -227,7 +223,7 @@ def cmd_train(args) -> None:
     from theta_sim.perception.policy import resolve_policy
     from theta_sim.perception.train import TrainConfig, load_arrays, train
 
-    size = _parse_size(args.size)
+    size = parse_size(args.size)
     models = ("segmenter", "classifier") if args.model == "both" else (args.model,)
     if args.crop_masks and args.model != "classifier":
         raise ThetaSimError("--crop-masks names the segmenter for --model classifier; with --model both the "
@@ -328,9 +324,35 @@ def cmd_build_model(args) -> None:
         print(f"wrote {path}")
 
 
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """--backend and the options that build it (create_backend reads them)."""
+    from theta_sim.actuation.registry import backend_names
+
+    parser.add_argument("--backend", default="sim",
+                        help=f"actuator backend: {', '.join(backend_names())} (default %(default)s)")
+    parser.add_argument("--device-id", help="calibration entry to use (default: the backend's own)")
+    parser.add_argument("--port", help="serial backend: device path or pyserial URL (`theta-sim ports` lists them)")
+    parser.add_argument("--baud", type=int, help="serial backend: baud rate (default 115200)")
+    parser.add_argument("--protocol", choices=("theta", "dexhand-v1"),
+                        help="serial backend: theta (ours, acknowledged; the default) or dexhand-v1 (the stock "
+                             "DexHand firmware's frame, not acknowledged)")
+    parser.add_argument("--reconnect", action="store_true",
+                        help="serial backend: reopen a vanished port with backoff")
+    parser.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")
+
+
+def create_backend(args):
+    """The Hand that add_backend_options' arguments name (not yet connected)."""
+    from theta_sim.actuation.registry import create_hand
+
+    options = {name: getattr(args, name) for name in ("port", "baud", "protocol") if getattr(args, name) is not None}
+    if args.reconnect:
+        options["reconnect"] = True
+    return create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from theta_sim.actuation.firmware_limits import HAND_CONFIG_H
-    from theta_sim.actuation.registry import backend_names
     from theta_sim.twin.model import ASSET_DIR
 
     parser = argparse.ArgumentParser(
@@ -361,16 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "reached (null where the protocol cannot report it), servos (horn degrees by servo), "
                            "clamped_joints, clamped_servos, settled_s. Operator: joints, command, sent, measured "
                            "(the labels from its keypoints), clamped_joints, extras_deg, keypoints_rig_m, tip_gap_m")
-    pose.add_argument("--backend", default="sim",
-                      help=f"actuator backend: {', '.join(backend_names())} (default %(default)s)")
-    pose.add_argument("--device-id", help="calibration entry to use (default: the backend's own)")
-    pose.add_argument("--port", help="serial backend: device path or pyserial URL (`theta-sim ports` lists them)")
-    pose.add_argument("--baud", type=int, help="serial backend: baud rate (default 115200)")
-    pose.add_argument("--protocol", choices=("theta", "dexhand-v1"),
-                      help="serial backend: theta (ours, acknowledged; the default) or dexhand-v1 (the stock "
-                           "DexHand firmware's frame, not acknowledged)")
-    pose.add_argument("--reconnect", action="store_true", help="serial backend: reopen a vanished port with backoff")
-    pose.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")
+    add_backend_options(pose)
     pose.add_argument("--gestures-csv", type=Path, metavar="CSV", help="gesture table (default: shipped 40)")
     pose.set_defaults(run=cmd_pose)
 
@@ -544,6 +557,10 @@ def build_parser() -> argparse.ArgumentParser:
                         const=HAND_CONFIG_H,
                         help="rewrite the table in this file (default: the firmware's hand_config.h)")
     limits.set_defaults(run=cmd_firmware_limits)
+
+    from theta_sim.loop.command import add_teleop_parser
+
+    add_teleop_parser(sub)
 
     build = sub.add_parser("build-model", help="regenerate the MJCF files from the dimension tables",
                            description="Write assets/dexhand (from theta_sim/twin/dimensions.py) and "

@@ -1,0 +1,116 @@
+"""``theta-sim teleop``: the THETA loop from a frame source into a hand backend."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from theta_sim.errors import CommandError
+
+DEFAULT_TOUR = ("Open Palm", "Closed Fist", "Number One", "Number Two", "Thumbs Up", "OK Sign")
+
+
+def add_teleop_parser(sub) -> None:
+    from theta_sim.cli import add_backend_options
+
+    teleop = sub.add_parser(
+        "teleop", help="run the THETA loop: three cameras -> the shipped policy -> a hand",
+        description="Capture triplets from a frame source, estimate 15 joint angles with a policy (segmentation, "
+                    "HSV, 9-channel tensor, classifier, all onnxruntime), smooth them (One Euro) and send them to "
+                    "a hand backend. Frames are dropped, never queued, when the loop is slower than the cameras. "
+                    "A failing camera or Ctrl-C leaves the hand in its safe pose. Prints a status line while it "
+                    "runs and the loop rate and per-stage latencies at the end.")
+    teleop.add_argument("--source", choices=("sim", "video", "webcam"), default="sim",
+                        help="sim: the operator hand in the simulated rig performs --sequence; video: three "
+                             "recordings (--videos); webcam: three cameras (--cameras) (default %(default)s)")
+    teleop.add_argument("--sequence", type=Path, metavar="CSV",
+                        help="sim: pose sequence to perform (t and the 15 angles; default: a tour of "
+                             f"{len(DEFAULT_TOUR)} gestures, 1 s each)")
+    teleop.add_argument("--videos", nargs=3, type=Path, metavar=("FRONT", "LEFT", "RIGHT"),
+                        help="video: three video files or image folders, in camera order")
+    teleop.add_argument("--cameras", metavar="A,B,C",
+                        help="webcam: three camera indices or device paths, in camera order (front, left, right)")
+    teleop.add_argument("--size", default=None, metavar="WxH",
+                        help="frame size: the sim render (default 320x240) or the webcam mode (default 640x480)")
+    teleop.add_argument("--fps", type=float, default=30.0, help="frame rate of the source (default %(default)s)")
+    teleop.add_argument("--max-skew-ms", type=float, default=40.0,
+                        help="webcam: triplets whose frames were taken further apart are not used "
+                             "(default %(default)s)")
+    teleop.add_argument("--realtime", action="store_true",
+                        help="sim: perform the sequence on the wall clock, skipping the frames the loop is too "
+                             "slow for, as real cameras would (default: every frame in turn)")
+    teleop.add_argument("--frames", type=int, metavar="N", help="stop after N commands")
+    teleop.add_argument("--policy", metavar="NAME_OR_DIR", help="policy to run (default: the shipped one)")
+    teleop.add_argument("--no-smoothing", action="store_true", help="send the raw predictions (no One Euro filter)")
+    teleop.add_argument("--min-cutoff", type=float, default=1.0,
+                        help="One Euro cutoff for a still joint, Hz: lower steadies more (default %(default)s)")
+    teleop.add_argument("--beta", type=float, default=0.05,
+                        help="One Euro speed coefficient: higher lags less in fast moves (default %(default)s)")
+    teleop.add_argument("--record", type=Path, metavar="CSV",
+                        help="write every command sent as a pose sequence (t and the 15 angles)")
+    teleop.add_argument("--json", action="store_true",
+                        help="print one JSON object at the end: frames, skipped, rejected, loop_hz, stage_ms (median "
+                             "capture, perception, smoothing, send), mae_deg and reached_mae_deg (sim source), "
+                             "stopped_by")
+    teleop.add_argument("--quiet", action="store_true", help="no status line")
+    add_backend_options(teleop)
+    teleop.set_defaults(run=cmd_teleop)
+
+
+def _source(args):
+    from theta_sim.cli import parse_size
+    from theta_sim.loop.sources import SimSource, VideoSource, WebcamSource
+
+    if args.fps <= 0:
+        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
+    if args.source == "sim":
+        from theta_sim.gestures import find_gesture, load_gestures
+        from theta_sim.loop.sequence import gesture_sequence, read_sequence
+
+        if args.sequence is not None:
+            sequence = read_sequence(args.sequence)
+        else:
+            gestures = load_gestures()
+            sequence = gesture_sequence([find_gesture(gestures, name) for name in DEFAULT_TOUR])
+        return SimSource(sequence, size=parse_size(args.size or "320x240"), fps=args.fps, realtime=args.realtime)
+    if args.source == "video":
+        if args.videos is None:
+            raise CommandError("--source video needs --videos FRONT LEFT RIGHT")
+        return VideoSource(args.videos, fps=args.fps)
+    if args.cameras is None:
+        raise CommandError("--source webcam needs --cameras A,B,C (indices like 0,2,4 or device paths)")
+    devices = [int(d) if d.strip().isdigit() else d.strip() for d in args.cameras.split(",")]
+    return WebcamSource(devices, size=parse_size(args.size or "640x480"), fps=args.fps,
+                        max_skew_s=args.max_skew_ms / 1000)
+
+
+def cmd_teleop(args) -> None:
+    from theta_sim.cli import create_backend
+    from theta_sim.loop.one_euro import OneEuroConfig
+    from theta_sim.loop.sequence import SequenceRecorder
+    from theta_sim.loop.teleop import run_teleop, status_line
+    from theta_sim.perception.policy import Policy
+
+    if args.frames is not None and args.frames < 1:
+        raise CommandError(f"--frames must be at least 1, got {args.frames}")
+    try:
+        smoothing = None if args.no_smoothing else OneEuroConfig(args.min_cutoff, args.beta)
+    except ValueError as error:
+        raise CommandError(str(error)) from None
+    policy = Policy(args.policy)
+    source = _source(args)
+    record = SequenceRecorder(args.record) if args.record else None
+    with source, create_backend(args) as hand:
+        summary = run_teleop(source, lambda views: policy.predict(views).angles, hand, smoothing=smoothing,
+                             record=record, max_frames=args.frames,
+                             status=None if args.quiet or args.json else status_line)
+    if not (args.quiet or args.json):
+        sys.stderr.write("\n")
+    if args.json:
+        print(json.dumps(summary.as_dict(), indent=2))
+    else:
+        print(summary.report())
+    if record is not None:
+        print(f"recorded {record.rows} commands to {record.path}", file=sys.stderr)
