@@ -276,3 +276,41 @@ def test_teleop_names_a_missing_source_option(capsys):
     assert "--cameras" in capsys.readouterr().err
 
 
+
+
+# -- replay --------------------------------------------------------------------------------------------------------
+
+def test_replay_renders_the_twin_to_an_mp4(tmp_path, capsys):
+    path = tmp_path / "run.csv"
+    with SequenceRecorder(path) as recorder:
+        recorder.add(0.0, np.full(15, 180.0))
+        recorder.add(0.5, np.full(15, 120.0))
+    video = tmp_path / "replay.mp4"
+    assert main(["replay", "--angles", str(path), "--fps", "10", "--video", str(video), "--size", "160x120"]) == 0
+    assert "replayed 6 commands over 0.50 s on sim" in capsys.readouterr().out
+    capture, frames = cv2.VideoCapture(str(video)), 0
+    while capture.read()[0]:
+        frames += 1
+    assert frames == 6
+
+
+def test_replay_to_video_needs_the_twin(tmp_path, capsys):
+    path = tmp_path / "run.csv"
+    with SequenceRecorder(path) as recorder:
+        recorder.add(0.0, np.full(15, 180.0))
+    with FakeFirmwareForReplay() as port:
+        assert main(["replay", "--angles", str(path), "--backend", "serial", "--port", port,
+                     "--video", str(tmp_path / "x.mp4")]) != 0
+    assert "needs the simulated hand" in capsys.readouterr().err
+
+
+class FakeFirmwareForReplay:
+    def __enter__(self) -> str:
+        from serial_fakes import FakeFirmware
+
+        self.firmware = FakeFirmware()
+        self.firmware.start()
+        return self.firmware.port
+
+    def __exit__(self, *exc_info) -> None:
+        self.firmware.stop()

@@ -59,6 +59,41 @@ def add_teleop_parser(sub) -> None:
     teleop.set_defaults(run=cmd_teleop)
 
 
+def add_replay_parser(sub) -> None:
+    from theta_sim.cli import add_backend_options
+
+    replay = sub.add_parser(
+        "replay", help="play a pose-sequence file on the twin or a real hand (optionally to an MP4)",
+        description="Send a pose sequence (CSV: t and the 15 angles, as teleop --record writes) to a hand at --fps, "
+                    "interpolating between its rows. On the twin it runs in simulated time and --video renders the "
+                    "three views to an MP4; on hardware it runs in real time.")
+    replay.add_argument("--angles", type=Path, required=True, metavar="CSV", help="the pose-sequence file")
+    replay.add_argument("--fps", type=float, default=30.0, help="command rate (default %(default)s)")
+    replay.add_argument("--video", type=Path, metavar="OUT.mp4", help="render the twin replaying it to this MP4")
+    replay.add_argument("--size", default="320x240", metavar="WxH", help="each view's size in the video "
+                        "(default %(default)s)")
+    add_backend_options(replay)
+    replay.set_defaults(run=cmd_replay)
+
+
+def cmd_replay(args) -> None:
+    from theta_sim.cli import create_backend, parse_size
+    from theta_sim.loop.replay import replay
+    from theta_sim.loop.sequence import read_sequence
+
+    if args.fps <= 0:
+        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
+    sequence = read_sequence(args.angles)
+    with create_backend(args) as hand:
+        report = replay(sequence, hand, fps=args.fps, video=args.video, size=parse_size(args.size))
+    line = f"replayed {report.commands} commands over {report.duration_s:.2f} s on {args.backend}"
+    if report.mae_deg is not None:
+        line += f"; reached against commanded: MAE {report.mae_deg:.2f} deg"
+    print(line)
+    if report.video is not None:
+        print(f"wrote {report.video}")
+
+
 def _source(args):
     from theta_sim.cli import parse_size
     from theta_sim.loop.sources import SimSource, VideoSource, WebcamSource
