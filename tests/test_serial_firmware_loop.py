@@ -67,3 +67,32 @@ def test_serial_hand_drives_the_simulated_firmware(simulated_mega):
         assert hand.stats.watchdog_events == 1
         hand.heartbeat()
         assert np.all(hand.read() > 170)  # the safe pose is the open hand
+
+
+def test_the_full_loop_drives_the_simulated_firmware(simulated_mega, tmp_path):
+    """Issue 9: the simulated rig -> the shipped policy -> SerialHand -> the firmware in simavr. What the firmware
+    applies (its ACKs, then its pulses) is what the loop sent."""
+    from theta_sim.loop.sequence import SequenceRecorder, gesture_sequence, read_sequence
+    from theta_sim.loop.sources import SimSource
+    from theta_sim.loop.teleop import run_teleop
+    from theta_sim.perception.policy import Policy
+
+    port, pulses = simulated_mega
+    gestures = load_gestures()
+    tour = gesture_sequence([find_gesture(gestures, "Open Palm"), find_gesture(gestures, "Closed Fist")],
+                            hold_s=0.4, move_s=0.2)
+    policy = Policy()
+    with SimSource(tour, fps=10) as source, \
+            create_hand("serial", device_id="sim", port=port, ack_timeout_s=2.0) as hand:
+        summary = run_teleop(source, lambda views: policy.predict(views).angles, hand,
+                             record=SequenceRecorder(tmp_path / "sent.csv"))
+        assert summary.frames == source.frames and hand.stats.lost == 0
+        last = read_sequence(tmp_path / "sent.csv").angles[-1]
+        servos = hand.servo_map.servo_angles(last)
+        np.testing.assert_allclose(hand.read(), hand.servo_map.joint_angles(servos), atol=0.3)  # acknowledged
+        for _ in range(4):
+            time.sleep(0.1)
+            hand.heartbeat()
+        expected = np.array([pulse_us(round(v * 10)) for v in servos])
+        np.testing.assert_allclose(_last_pulses(pulses), expected, atol=10.0)  # on the pins
+    assert summary.mae_deg < 10.0  # the predictions were about the pose performed
