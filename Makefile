@@ -19,6 +19,8 @@ bench: $(STAMP) system-deps
 	$(BIN)/python benchmarks/physics_speed.py
 	$(BIN)/python benchmarks/render_speed.py
 	$(BIN)/python benchmarks/serial_speed.py
+	$(BIN)/python benchmarks/perception_speed.py
+	$(BIN)/python benchmarks/loop_speed.py
 
 # Regenerate assets/dexhand/*.xml from theta_sim/twin/dimensions.py.
 model: $(STAMP)

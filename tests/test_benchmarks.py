@@ -17,3 +17,13 @@ def test_physics_benchmark_writes_its_section(tmp_path):
     text = out.read_text()
     assert "kept" in text and "<!-- physics:start -->" in text and "steps/s" in text
     assert "bare `mj_step` (baseline)" in text and "SimHand" in text
+
+
+def test_loop_benchmark_writes_its_section(tmp_path):
+    out = tmp_path / "benchmarks.md"
+    out.write_text("# Benchmarks\n\n<!-- other:start -->\nkept\n<!-- other:end -->\n")
+    subprocess.run([sys.executable, str(BENCHMARKS / "loop_speed.py"), "--frames", "5", "--out", str(out)],
+                   check=True, capture_output=True, text=True, timeout=300)
+    text = out.read_text()
+    assert "kept" in text and "<!-- loop:start -->" in text and "Glass to command" in text
+    assert "| perception |" in text and "Baseline" in text
