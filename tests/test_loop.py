@@ -314,3 +314,34 @@ class FakeFirmwareForReplay:
 
     def __exit__(self, *exc_info) -> None:
         self.firmware.stop()
+
+
+# -- capturing a real dataset --------------------------------------------------------------------------------------
+
+def test_capture_writes_a_dataset_that_check_accepts_and_resumes(tmp_path):
+    from theta_sim.dataset.check import check_dataset
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.gestures import GESTURE_CSV
+    from theta_sim.loop.capture import capture_dataset
+
+    gestures = [find_gesture(GESTURES, "Open Palm"), find_gesture(GESTURES, "Closed Fist")]
+    table = GESTURE_CSV.read_text()
+    out, named = tmp_path / "real", []
+    _, factory = _cameras(right={"dies_after": 3})  # the first run stops when a camera dies, mid-gesture
+    with WebcamSource(list(CAMERA_NAMES), capture_factory=factory) as source:
+        with pytest.raises(SourceError, match="camera right"):
+            capture_dataset(source, gestures, 2, out, table, ready=lambda g, left: named.append((g.name, left)),
+                            say=lambda line: None)
+    assert load_labels(out).records and check_dataset(out) == []  # what was taken is a valid dataset already
+    first = len(load_labels(out).records)
+    _, factory = _cameras()
+    with WebcamSource(list(CAMERA_NAMES), capture_factory=factory) as source:
+        report = capture_dataset(source, gestures, 2, out, table, ready=lambda g, left: named.append((g.name, left)),
+                                 say=lambda line: None)
+    records = load_labels(out).records
+    assert report.total == len(records) == 4 and report.captured == 4 - first
+    assert check_dataset(out) == []
+    assert [r.gesture_name for r in records] == ["Open Palm", "Open Palm", "Closed Fist", "Closed Fist"]
+    np.testing.assert_allclose(records[2].angles, find_gesture(GESTURES, "Closed Fist").angles)
+    assert len({r.sample_id for r in records}) == 4  # resuming took up the numbering, no sample twice
+    assert named[0] == ("Open Palm", 2)

@@ -94,6 +94,52 @@ def cmd_replay(args) -> None:
         print(f"wrote {report.video}")
 
 
+def add_capture_parser(sub) -> None:
+    capture = sub.add_parser(
+        "capture", help="capture a real dataset: each gesture named, posed by the operator, triplets saved",
+        description="The paper's data collection with three webcams: each gesture of the table is named in the "
+                    "terminal, the operator poses it and presses Enter, and synchronised triplets are saved in the "
+                    "dataset layout with the gesture's angles as labels (no masks). Run the same command again to "
+                    "resume; `theta-sim dataset check DIR` accepts the result and `theta-sim train` mixes it with "
+                    "synthetic roots.")
+    capture.add_argument("--cameras", required=True, metavar="A,B,C",
+                         help="three camera indices or device paths, in camera order (front, left, right)")
+    capture.add_argument("--gestures", type=Path, metavar="CSV", help="gesture table (default: the shipped 40)")
+    capture.add_argument("--frames-per-gesture", type=int, default=10, metavar="N",
+                         help="triplets per gesture (default %(default)s)")
+    capture.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset folder (new, or to resume)")
+    capture.add_argument("--size", default="640x480", metavar="WxH", help="camera mode (default %(default)s)")
+    capture.add_argument("--fps", type=float, default=30.0, help="camera frame rate (default %(default)s)")
+    capture.add_argument("--max-skew-ms", type=float, default=40.0,
+                         help="triplets whose frames were taken further apart are not saved (default %(default)s)")
+    capture.set_defaults(run=cmd_capture)
+
+
+def cmd_capture(args) -> None:
+    from theta_sim.cli import parse_size
+    from theta_sim.gestures import GESTURE_CSV, load_gestures
+    from theta_sim.loop.capture import capture_dataset
+    from theta_sim.loop.sources import WebcamSource
+
+    table = args.gestures or GESTURE_CSV
+    gestures = load_gestures(table)
+
+    def ready(gesture, left: int) -> None:
+        input(f"  pose '{gesture.name}' with your hand in the rig, then press Enter to take {left} triplets ")
+
+    source = WebcamSource(_devices(args.cameras), size=parse_size(args.size), fps=args.fps,
+                          max_skew_s=args.max_skew_ms / 1000)
+    with source:
+        report = capture_dataset(source, gestures, args.frames_per_gesture, args.out, Path(table).read_text(),
+                                 ready=ready)
+    print(f"captured {report.captured} triplets; {args.out} holds {report.total} samples"
+          + (f" ({report.skipped_gestures} gestures were complete already)" if report.skipped_gestures else ""))
+
+
+def _devices(text: str) -> list:
+    return [int(d) if d.strip().isdigit() else d.strip() for d in text.split(",")]
+
+
 def _source(args):
     from theta_sim.cli import parse_size
     from theta_sim.loop.sources import SimSource, VideoSource, WebcamSource
@@ -116,8 +162,7 @@ def _source(args):
         return VideoSource(args.videos, fps=args.fps)
     if args.cameras is None:
         raise CommandError("--source webcam needs --cameras A,B,C (indices like 0,2,4 or device paths)")
-    devices = [int(d) if d.strip().isdigit() else d.strip() for d in args.cameras.split(",")]
-    return WebcamSource(devices, size=parse_size(args.size or "640x480"), fps=args.fps,
+    return WebcamSource(_devices(args.cameras), size=parse_size(args.size or "640x480"), fps=args.fps,
                         max_skew_s=args.max_skew_ms / 1000)
 
 
