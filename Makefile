@@ -9,8 +9,9 @@ OUT ?= out
 .PHONY: demo test bench model system-deps clean
 
 demo: $(STAMP) system-deps
+	$(BIN)/theta-sim demo --out $(OUT)/demo --quiet
 	$(BIN)/theta-sim gestures --png $(OUT)/gestures.png
-	@echo "contact sheet: $(OUT)/gestures.png"
+	@echo "the loop: $(OUT)/demo/demo.mp4, $(OUT)/demo/angles.png, $(OUT)/demo/report.json; contact sheet: $(OUT)/gestures.png"
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q

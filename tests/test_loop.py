@@ -345,3 +345,21 @@ def test_capture_writes_a_dataset_that_check_accepts_and_resumes(tmp_path):
     np.testing.assert_allclose(records[2].angles, find_gesture(GESTURES, "Closed Fist").angles)
     assert len({r.sample_id for r in records}) == 4  # resuming took up the numbering, no sample twice
     assert named[0] == ("Open Palm", 2)
+
+
+# -- the demo ------------------------------------------------------------------------------------------------------
+
+def test_demo_writes_the_video_the_plot_and_the_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--frames", "6", "--quiet"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["frames"] == 6 and report["loop_hz"] > 0
+    assert set(report["mae_deg"]) == {"predicted_vs_performed", "reached_vs_performed", "reached_vs_reachable_target"}
+    assert set(report["per_joint_mae_deg"]["predicted_vs_performed"]) == set(JOINT_NAMES)
+    capture, frames = cv2.VideoCapture(str(out / "demo.mp4")), 0
+    while capture.read()[0]:
+        frames += 1
+    assert frames == 6
+    plot = cv2.imread(str(out / "angles.png"))
+    assert plot is not None and plot.shape[0] > 300
+    assert "wrote" in capsys.readouterr().out

@@ -558,11 +558,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="rewrite the table in this file (default: the firmware's hand_config.h)")
     limits.set_defaults(run=cmd_firmware_limits)
 
-    from theta_sim.loop.command import add_capture_parser, add_replay_parser, add_teleop_parser
+    from theta_sim.loop.command import add_capture_parser, add_demo_parser, add_replay_parser, add_teleop_parser
 
     add_teleop_parser(sub)
     add_replay_parser(sub)
     add_capture_parser(sub)
+    add_demo_parser(sub)
 
     build = sub.add_parser("build-model", help="regenerate the MJCF files from the dimension tables",
                            description="Write assets/dexhand (from theta_sim/twin/dimensions.py) and "

@@ -94,6 +94,45 @@ def cmd_replay(args) -> None:
         print(f"wrote {report.video}")
 
 
+def add_demo_parser(sub) -> None:
+    demo = sub.add_parser(
+        "demo", help="the whole loop with no hardware: operator hand -> cameras -> shipped policy -> twin, to watch",
+        description="The operator hand performs a tour of gestures in the simulated rig; the shipped policy "
+                    "estimates its angles from the three cameras and the DexHand twin follows. Writes demo.mp4 "
+                    "(camera views, the twin, angle traces), angles.png (performed, predicted and reached angles of "
+                    "every joint) and report.json (frames, loop_hz, MAE against the performed angles and the "
+                    "twin's reachable target) into --out.")
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default %(default)s)")
+    demo.add_argument("--frames", type=int, metavar="N", help="stop after N frames (default: the whole tour)")
+    demo.add_argument("--fps", type=float, default=15.0, help="frames per second of the tour (default %(default)s)")
+    demo.add_argument("--policy", metavar="NAME_OR_DIR", help="policy to run (default: the shipped one)")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar")
+    demo.set_defaults(run=cmd_demo)
+
+
+def cmd_demo(args) -> None:
+    from theta_sim.gestures import find_gesture, load_gestures
+    from theta_sim.loop.demo import run_demo
+    from theta_sim.loop.sequence import gesture_sequence
+    from theta_sim.perception.policy import Policy
+
+    if args.frames is not None and args.frames < 2:
+        raise CommandError(f"--frames must be at least 2, got {args.frames}")
+    if args.fps <= 0:
+        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
+    gestures = load_gestures()
+    tour = gesture_sequence([find_gesture(gestures, name) for name in DEFAULT_TOUR])
+    policy = Policy(args.policy)
+    report = run_demo(args.out, tour, lambda views: policy.predict(views).angles, fps=args.fps, frames=args.frames,
+                      progress=not args.quiet)
+    mae = report["mae_deg"]
+    print(f"{report['frames']} frames, loop {report['loop_hz']:.1f} Hz (rendering not counted); MAE predicted "
+          f"{mae['predicted_vs_performed']:.2f} deg, twin {mae['reached_vs_performed']:.2f} deg against the performed "
+          f"angles ({mae['reached_vs_reachable_target']:.2f} deg against its reachable target)")
+    for name in ("demo.mp4", "angles.png", "report.json"):
+        print(f"wrote {args.out / name}")
+
+
 def add_capture_parser(sub) -> None:
     capture = sub.add_parser(
         "capture", help="capture a real dataset: each gesture named, posed by the operator, triplets saved",
