@@ -262,6 +262,19 @@ def test_sim_source_through_the_shipped_policy_drives_the_twin():
     assert summary.reached_mae_deg < LOOP_MAE_BOUND_DEG + 4.0  # the twin's PIP/DIP coupling adds its own error
 
 
+def test_a_randomised_session_renders_another_scene_the_same_way_each_time():
+    tour = gesture_sequence([find_gesture(GESTURES, "Open Palm")], hold_s=0.2, move_s=0.1)
+
+    def first_front(seed):
+        with SimSource(tour, size=(160, 120), fps=10, randomize_seed=seed) as source:
+            return source.read().views["front"]
+
+    nominal, drawn = first_front(None), first_front(3)
+    assert nominal.shape == drawn.shape == (120, 160, 3)
+    assert np.abs(nominal.astype(int) - drawn).mean() > 5  # lights, background, noise: another picture
+    np.testing.assert_array_equal(drawn, first_front(3))  # the same seed, the same session
+
+
 def test_teleop_command_prints_its_latencies(capsys, tmp_path):
     assert main(["teleop", "--frames", "4", "--fps", "10", "--json", "--record", str(tmp_path / "run.csv")]) == 0
     report = json.loads(capsys.readouterr().out)

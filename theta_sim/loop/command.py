@@ -41,6 +41,9 @@ def add_teleop_parser(sub) -> None:
     teleop.add_argument("--realtime", action="store_true",
                         help="sim: perform the sequence on the wall clock, skipping the frames the loop is too "
                              "slow for, as real cameras would (default: every frame in turn)")
+    teleop.add_argument("--randomize", type=int, metavar="SEED",
+                        help="sim: draw the session's scene (lights, skin, background, camera jitter, noise) as the "
+                             "renderer randomises datasets, with this seed (default: the nominal scene)")
     teleop.add_argument("--frames", type=int, metavar="N", help="stop after N commands")
     teleop.add_argument("--policy", metavar="NAME_OR_DIR", help="policy to run (default: the shipped one)")
     teleop.add_argument("--no-smoothing", action="store_true", help="send the raw predictions (no One Euro filter)")
@@ -194,7 +197,8 @@ def _source(args):
         else:
             gestures = load_gestures()
             sequence = gesture_sequence([find_gesture(gestures, name) for name in DEFAULT_TOUR])
-        return SimSource(sequence, size=parse_size(args.size or "320x240"), fps=args.fps, realtime=args.realtime)
+        return SimSource(sequence, size=parse_size(args.size or "320x240"), fps=args.fps, realtime=args.realtime,
+                         randomize_seed=args.randomize)
     if args.source == "video":
         if args.videos is None:
             raise CommandError("--source video needs --videos FRONT LEFT RIGHT")

@@ -253,35 +253,57 @@ class VideoSource(FrameSource):
 # -- the simulated rig ---------------------------------------------------------------------------------------------
 
 class SimSource(FrameSource):
-    """The operator hand performing ``sequence`` at ``fps``, rendered by the rig's three cameras (nominal scene).
+    """The operator hand performing ``sequence`` at ``fps``, rendered by the rig's three cameras.
 
-    ``realtime``: the sequence runs on the wall clock, and frames the loop is too slow for are skipped, as a camera's
-    would be; otherwise every frame is delivered in turn (repeatable, for tests and video)."""
+    ``randomize_seed``: the scene of one session drawn as the renderer randomises a dataset sample (lights, skin,
+    background, camera jitter, exposure, noise), held for the whole run; None (the default) renders the nominal
+    scene. ``realtime``: the sequence runs on the wall clock, and frames the loop is too slow for are skipped, as a
+    camera's would be; otherwise every frame is delivered in turn (repeatable, for tests and video)."""
 
     def __init__(self, sequence: PoseSequence, *, size: tuple[int, int] = (320, 240), fps: float = 30.0,
-                 side: str = "right", realtime: bool = False) -> None:
+                 side: str = "right", realtime: bool = False, randomize_seed: int | None = None) -> None:
         self.sequence, self.size, self.fps, self.side, self.realtime = sequence, size, fps, side, realtime
+        self.randomize_seed = randomize_seed
         self.frames = int(sequence.duration * fps) + 1
         self._operator = None
-        self._renderer = None
+        self._capture = None
+        self._scene = None  # (appearance, randomizer, backgrounds) when randomised
         self._index = 0
         self._started: float | None = None
         self.render_s: list[float] = []  # the source's own rendering time per frame (not the loop's)
 
     def open(self) -> None:
+        from theta_sim.dataset.poses import appearance_rng
+        from theta_sim.dataset.subjects import HAND_MATERIALS
         from theta_sim.operator.hand import OperatorHand
-        from theta_sim.render.views import ThreeViewRenderer
+        from theta_sim.render.capture import MaskedThreeViewCapture
+        from theta_sim.render.randomization import (
+            BackgroundSource, RandomizationConfig, SceneRandomizer, sample_appearance,
+        )
 
         self._operator = OperatorHand(self.side)
-        self._renderer = ThreeViewRenderer(self._operator.model, *self.size)
+        if self.randomize_seed is None:  # no background to put behind the hand: no masks needed
+            from theta_sim.render.views import ThreeViewRenderer
+
+            self._capture = ThreeViewRenderer(self._operator.model, *self.size)
+            return
+        self._capture = MaskedThreeViewCapture(self._operator.model, *self.size)
+        config = RandomizationConfig.for_hand("operator")
+        appearance = sample_appearance(config, appearance_rng(self.randomize_seed, 0))
+        randomizer = SceneRandomizer(self._operator.model, HAND_MATERIALS["operator"])
+        randomizer.apply(appearance, self._operator.data)
+        self._scene = (appearance, randomizer, BackgroundSource(config))
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-        self._renderer = self._operator = None
+        if self._scene is not None:
+            self._scene[1].restore(self._operator.data)
+        if self._capture is not None:
+            self._capture.close()
+        self._capture = self._operator = self._scene = None
 
     def read(self) -> Triplet | None:
         from theta_sim.operator.hand import OperatorPose
+        from theta_sim.render.randomization import finish_image
 
         if self.realtime:
             now = time.monotonic()
@@ -297,7 +319,13 @@ class SimSource(FrameSource):
         angles = self.sequence.at(t)
         began = time.perf_counter()
         self._operator.pose(OperatorPose(tuple(float(a) for a in angles)))
-        views = self._renderer.render(self._operator.data)
+        if self._scene is None:
+            views = self._capture.render(self._operator.data)
+        else:
+            captured = self._capture.capture(self._operator.data)
+            appearance, _, backgrounds = self._scene
+            views = {name: finish_image(rgb, mask, appearance, k, backgrounds)
+                     for k, (name, (rgb, mask)) in enumerate(captured.items())}
         self.render_s.append(time.perf_counter() - began)
         triplet = Triplet(views, dict.fromkeys(CAMERA_NAMES, t), truth=angles, index=self._index)
         self._index += 1
