@@ -129,7 +129,7 @@ def run_demo(out: Path, tour: PoseSequence, predict, *, fps: float = 15.0, size:
                 record.reached.append(hand.read())
                 record.reachable.append(sent.joints)
                 cameras = side_by_side(triplet.views, f"operator, t = {triplet.time:5.2f} s")
-                twin = twin_camera.render(hand.data)["left"]  # flexion shows best from the side
+                twin = twin_camera.render_camera(hand.data, "left")  # flexion shows best from the side
                 panel = _trace_panel(record, cameras.shape[1] - twin.shape[1], twin.shape[0], total)
                 bottom = side_by_side({"DexHand twin (left camera)": twin}, None)
                 panel = np.vstack([panel, np.full((bottom.shape[0] - panel.shape[0], panel.shape[1], 3), 255,

@@ -51,11 +51,12 @@ class ThreeViewRenderer:
 
     def render(self, data) -> dict[str, np.ndarray]:
         """RGB uint8 images keyed by camera name, in CAMERA_NAMES order."""
-        images = {}
-        for name in CAMERA_NAMES:
-            self.renderer.update_scene(data, camera=name)
-            images[name] = self.renderer.render().copy()
-        return images
+        return {name: self.render_camera(data, name) for name in CAMERA_NAMES}
+
+    def render_camera(self, data, name: str) -> np.ndarray:
+        """One camera's RGB uint8 image."""
+        self.renderer.update_scene(data, camera=name)
+        return self.renderer.render().copy()
 
     def close(self) -> None:
         self.renderer.close()
