@@ -305,6 +305,13 @@ def test_replay_renders_the_twin_to_an_mp4(tmp_path, capsys):
     while capture.read()[0]:
         frames += 1
     assert frames == 6
+    both = tmp_path / "both.mp4"
+    assert main(["replay", "--angles", str(path), "--fps", "10", "--video", str(both), "--size", "160x120",
+                 "--operator"]) == 0
+    capture = cv2.VideoCapture(str(both))
+    ok, first = capture.read()
+    ok_twin, twin_only = cv2.VideoCapture(str(video)).read()
+    assert ok and ok_twin and first.shape[0] > 1.8 * twin_only.shape[0]  # the operator's views above the twin's
 
 
 def test_replay_to_video_needs_the_twin(tmp_path, capsys):

@@ -75,6 +75,9 @@ def add_replay_parser(sub) -> None:
     replay.add_argument("--video", type=Path, metavar="OUT.mp4", help="render the twin replaying it to this MP4")
     replay.add_argument("--size", default="320x240", metavar="WxH", help="each view's size in the video "
                         "(default %(default)s)")
+    replay.add_argument("--operator", action="store_true",
+                        help="--video: show the operator hand performing the sequence in the rig above the twin "
+                             "(the source views, where the sequence is what the operator performed)")
     add_backend_options(replay)
     replay.set_defaults(run=cmd_replay)
 
@@ -88,7 +91,8 @@ def cmd_replay(args) -> None:
         raise CommandError(f"--fps must be > 0, got {args.fps:g}")
     sequence = read_sequence(args.angles)
     with create_backend(args) as hand:
-        report = replay(sequence, hand, fps=args.fps, video=args.video, size=parse_size(args.size))
+        report = replay(sequence, hand, fps=args.fps, video=args.video, size=parse_size(args.size),
+                        operator=args.operator)
     line = f"replayed {report.commands} commands over {report.duration_s:.2f} s on {args.backend}"
     if report.mae_deg is not None:
         line += f"; reached against commanded: MAE {report.mae_deg:.2f} deg"

@@ -45,20 +45,29 @@ class Mp4Writer:
 
 
 def replay(sequence: PoseSequence, hand: Hand, *, fps: float = 30.0, video: Path | None = None,
-           size: tuple[int, int] = (320, 240)) -> ReplayReport:
+           size: tuple[int, int] = (320, 240), operator: bool = False) -> ReplayReport:
     """Sends the sequence at ``fps`` (its angles between rows interpolated). A simulated hand settles one frame
-    period after each command, so the replay takes simulated time only; a real one is paced by the wall clock."""
+    period after each command, so the replay takes simulated time only; a real one is paced by the wall clock.
+    ``operator``: the video also shows the operator hand performing the sequence in the rig, above the twin (the
+    source views, where the sequence is what the operator performed)."""
     if video is not None and hand.simulation() is None:
         raise CommandError(f"--video needs the simulated hand; backend {hand.backend!r} has no cameras")
+    if operator and video is None:
+        raise CommandError("--operator is for the video: give --video too")
     frames = int(sequence.duration * fps) + 1
     period = 1.0 / fps
-    writer = renderer = None
+    writer = renderer = source = None
     errors = []
     if video is not None:
         from theta_sim.render.views import ThreeViewRenderer
 
         writer = Mp4Writer(video, fps)
         renderer = ThreeViewRenderer(hand.simulation()[0], *size)
+        if operator:
+            from theta_sim.loop.sources import SimSource
+
+            source = SimSource(sequence, size=size, fps=fps)
+            source.open()
     started = time.monotonic()
     try:
         for k in range(frames):
@@ -73,9 +82,16 @@ def replay(sequence: PoseSequence, hand: Hand, *, fps: float = 30.0, video: Path
             if writer is not None:
                 from theta_sim.render.sheets import side_by_side
 
-                writer.add(side_by_side(renderer.render(hand.simulation()[1]), f"t = {t:5.2f} s"))
+                frame = side_by_side(renderer.render(hand.simulation()[1]), f"DexHand twin, t = {t:5.2f} s")
+                if source is not None:
+                    performed = source.read()
+                    if performed is not None:
+                        frame = np.vstack([side_by_side(performed.views, "operator"), frame])
+                writer.add(frame)
     finally:
         if writer is not None:
             writer.close()
             renderer.close()
+        if source is not None:
+            source.close()
     return ReplayReport(frames, sequence.duration, float(np.mean(errors)) if errors else None, video)
