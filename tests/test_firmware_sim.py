@@ -213,8 +213,9 @@ class SimulatedHand:
             del self._rx[: 8 + length]
             return Ack(seq=body[2], status=body[4], targets=list(struct.unpack("<15H", body[5:])))
 
-    def transact(self, data: bytes, seq: int) -> Ack:
-        """Sends a frame and returns its ACK; other ACKs met on the way are kept in unsolicited or stray."""
+    def await_ack(self, data: bytes, seq: int, statuses: tuple[int, ...] | None = None) -> Ack | None:
+        """Sends a frame and returns the ACK with its sequence number (and one of ``statuses``, if given), or None
+        after WALL_TIMEOUT_S; other ACKs met on the way are kept in unsolicited or stray."""
         self.send(data)
         deadline = time.monotonic() + WALL_TIMEOUT_S
         while time.monotonic() < deadline:
@@ -223,11 +224,18 @@ class SimulatedHand:
                 break
             if ack.status in UNSOLICITED:
                 self.unsolicited.append(ack)
-            elif ack.seq == seq:
+            elif ack.seq == seq and (statuses is None or ack.status in statuses):
                 return ack
             else:
                 self.stray.append(ack)
-        raise AssertionError(f"no ACK for seq {seq} within {WALL_TIMEOUT_S} s; host log: {self.host_log()}")
+        return None
+
+    def transact(self, data: bytes, seq: int) -> Ack:
+        """Sends a frame and returns its ACK, whatever its status."""
+        ack = self.await_ack(data, seq)
+        if ack is None:
+            raise AssertionError(f"no ACK for seq {seq} within {WALL_TIMEOUT_S} s; host log: {self.host_log()}")
+        return ack
 
     def command(self, targets: list[int]) -> Ack:
         seq = self.next_seq()

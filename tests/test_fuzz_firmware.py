@@ -92,18 +92,9 @@ def _expected(targets: list[int]) -> tuple[int, list[int]]:
 
 
 def _answer(hand: SimulatedHand, seq: int, data: bytes):
-    """The ACK of the good frame with this sequence number (noise earns ACKs too, possibly with the same number:
-    those are collected as strays)."""
-    hand.send(data)
-    deadline = time.monotonic() + WALL_TIMEOUT_S
-    while time.monotonic() < deadline:
-        ack = hand.read_ack(deadline - time.monotonic())
-        if ack is None:
-            break
-        if ack.seq == seq and ack.status in (OK, CLAMPED):
-            return ack
-        (hand.unsolicited if ack.status == BOOT else hand.stray).append(ack)
-    return None
+    """The ACK of the good frame with this sequence number: noise earns ACKs too, possibly with the same number,
+    but never OK or CLAMPED."""
+    return hand.await_ack(data, seq, (OK, CLAMPED))
 
 
 @pytest.fixture()
@@ -133,7 +124,7 @@ def test_the_firmware_survives_a_fuzzed_stream(fuzzed_hand):
             assert (ack.status, ack.targets) == _expected(targets), f"case {case} ({kind}): {data.hex()}"
         kinds[kind] = kinds.get(kind, 0) + 1
         line_bytes += len(data)
-    assert hand.unsolicited == [], "the firmware restarted"
+    assert not [ack for ack in hand.unsolicited if ack.status == BOOT], "the firmware restarted"
     assert not [ack for ack in hand.stray if ack.status in (OK, CLAMPED)], "noise was answered as a good frame"
     elapsed = time.monotonic() - began
     time.sleep(0.25)  # the last pulses logged

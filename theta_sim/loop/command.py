@@ -4,10 +4,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from theta_sim.errors import CommandError
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
 
 DEFAULT_TOUR = ("Open Palm", "Closed Fist", "Number One", "Number Two", "Thumbs Up", "OK Sign")
 
@@ -34,7 +46,7 @@ def add_teleop_parser(sub) -> None:
                         help="webcam: three camera indices or device paths, in camera order (front, left, right)")
     teleop.add_argument("--size", default=None, metavar="WxH",
                         help="frame size: the sim render (default 320x240) or the webcam mode (default 640x480)")
-    teleop.add_argument("--fps", type=float, default=30.0, help="frame rate of the source (default %(default)s)")
+    teleop.add_argument("--fps", type=_positive, default=30.0, help="frame rate of the source (default %(default)s)")
     teleop.add_argument("--max-skew-ms", type=float, default=40.0,
                         help="webcam: triplets whose frames were taken further apart are not used "
                              "(default %(default)s)")
@@ -71,7 +83,7 @@ def add_replay_parser(sub) -> None:
                     "interpolating between its rows. On the twin it runs in simulated time and --video renders the "
                     "three views to an MP4; on hardware it runs in real time.")
     replay.add_argument("--angles", type=Path, required=True, metavar="CSV", help="the pose-sequence file")
-    replay.add_argument("--fps", type=float, default=30.0, help="command rate (default %(default)s)")
+    replay.add_argument("--fps", type=_positive, default=30.0, help="command rate (default %(default)s)")
     replay.add_argument("--video", type=Path, metavar="OUT.mp4", help="render the twin replaying it to this MP4")
     replay.add_argument("--size", default="320x240", metavar="WxH", help="each view's size in the video "
                         "(default %(default)s)")
@@ -87,8 +99,6 @@ def cmd_replay(args) -> None:
     from theta_sim.loop.replay import replay
     from theta_sim.loop.sequence import read_sequence
 
-    if args.fps <= 0:
-        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
     sequence = read_sequence(args.angles)
     with create_backend(args) as hand:
         report = replay(sequence, hand, fps=args.fps, video=args.video, size=parse_size(args.size),
@@ -111,7 +121,7 @@ def add_demo_parser(sub) -> None:
                     "twin's reachable target) into --out.")
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default %(default)s)")
     demo.add_argument("--frames", type=int, metavar="N", help="stop after N frames (default: the whole tour)")
-    demo.add_argument("--fps", type=float, default=15.0, help="frames per second of the tour (default %(default)s)")
+    demo.add_argument("--fps", type=_positive, default=15.0, help="frames per second of the tour (default %(default)s)")
     demo.add_argument("--policy", metavar="NAME_OR_DIR", help="policy to run (default: the shipped one)")
     demo.add_argument("--quiet", action="store_true", help="no progress bar")
     demo.set_defaults(run=cmd_demo)
@@ -125,8 +135,6 @@ def cmd_demo(args) -> None:
 
     if args.frames is not None and args.frames < 2:
         raise CommandError(f"--frames must be at least 2, got {args.frames}")
-    if args.fps <= 0:
-        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
     gestures = load_gestures()
     tour = gesture_sequence([find_gesture(gestures, name) for name in DEFAULT_TOUR])
     policy = Policy(args.policy)
@@ -155,7 +163,7 @@ def add_capture_parser(sub) -> None:
                          help="triplets per gesture (default %(default)s)")
     capture.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset folder (new, or to resume)")
     capture.add_argument("--size", default="640x480", metavar="WxH", help="camera mode (default %(default)s)")
-    capture.add_argument("--fps", type=float, default=30.0, help="camera frame rate (default %(default)s)")
+    capture.add_argument("--fps", type=_positive, default=30.0, help="camera frame rate (default %(default)s)")
     capture.add_argument("--max-skew-ms", type=float, default=40.0,
                          help="triplets whose frames were taken further apart are not saved (default %(default)s)")
     capture.set_defaults(run=cmd_capture)
@@ -190,8 +198,6 @@ def _source(args):
     from theta_sim.cli import parse_size
     from theta_sim.loop.sources import SimSource, VideoSource, WebcamSource
 
-    if args.fps <= 0:
-        raise CommandError(f"--fps must be > 0, got {args.fps:g}")
     if args.source == "sim":
         from theta_sim.gestures import find_gesture, load_gestures
         from theta_sim.loop.sequence import gesture_sequence, read_sequence

@@ -59,6 +59,7 @@ def replay(sequence: PoseSequence, hand: Hand, *, fps: float = 30.0, video: Path
     writer = renderer = source = None
     errors = []
     if video is not None:
+        from theta_sim.render.sheets import side_by_side
         from theta_sim.render.views import ThreeViewRenderer
 
         writer = Mp4Writer(video, fps)
@@ -80,8 +81,6 @@ def replay(sequence: PoseSequence, hand: Hand, *, fps: float = 30.0, video: Path
             if hand.reports_pose:
                 errors.append(np.abs(hand.read() - sent.requested))
             if writer is not None:
-                from theta_sim.render.sheets import side_by_side
-
                 frame = side_by_side(renderer.render(hand.simulation()[1]), f"DexHand twin, t = {t:5.2f} s")
                 if source is not None:
                     performed = source.read()
