@@ -18,7 +18,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
 from theta_sim.actuation.registry import create_hand  # noqa: E402

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
-from theta_sim.actuation import protocols  # noqa: E402
+from theta_sim.actuation import dexhand_v1, protocols  # noqa: E402
 from theta_sim.actuation.registry import create_hand  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,8 @@ def main() -> None:
 
     targets = [90.0] * 15
     theta_us = encode_time_us(lambda i: protocols.encode_command(i & 0xFF, targets))
-    stock_us = encode_time_us(lambda i: protocols.encode_dexhand_v1(targets))
+    mapping = dexhand_v1.load_stock_mapping()
+    stock_us = encode_time_us(lambda i: dexhand_v1.encode(targets, mapping))
     process, port = start_simulated_mega()
     try:
         with create_hand("serial", device_id="sim", port=port, ack_timeout_s=2.0) as hand:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from theta_sim.actuation import dexhand_v1
 from theta_sim.actuation import protocols as p
 from theta_sim.actuation.protocols import Ack, Frame, FrameParser, ParseError, ProtocolError, Status
 from theta_sim.errors import ThetaSimError
@@ -44,8 +45,8 @@ VECTORS = {
     "command_seq255_ramp": "A5 5A 01 01 FF 1E 00 00 7B 00 F6 00 71 01 EC 01 67 02 E2 02 5D 03 D8 03 53 04 CE 04 49 05"
     " C4 05 3F 06 BA 06 48 3E",
     "ack_ok_seq1_all90": "A5 5A 01 81 01 1F 00" + " 84 03" * 15 + " B6 4B",
-    "dexhand_open_palm": "FE FE B4 5A B4 B4 5A B4 B4 5A B4 B4 5A B4 B4 B4 B4 5A 5A 5A 5A 5A 5A 5A 5A 0B FD FD",
-    "dexhand_closed_fist": "FE FE 5A 5A 5A 5A 5A 5A 5A 5A 5A 5A 5A 5A 78 6E 78 5A 5A 5A 5A 5A 5A 5A 5A 99 FD FD",
+    "dexhand_open_palm": "FE FE AA 5D AF AF 64 AF AA 5A AF AA 5A AF AA 2D AA 78 5A 2D 5A 00 00 00 00 47 FD FD",
+    "dexhand_closed_fist": "FE FE 96 5D 96 96 64 96 96 5A 96 96 5A 96 9D 2D 9C 78 5A 2D 5A 00 00 00 00 1B FD FD",
 }
 RAMP_DEG = [round(12.3 * i, 1) for i in range(15)]  # 0, 12.3, ..., 172.2
 OPEN_PALM = [180.0] * 15
@@ -55,16 +56,22 @@ ENCODED = {
     "command_seq1_all90": lambda: p.encode_command(1, [90.0] * 15),
     "command_seq255_ramp": lambda: p.encode_command(255, RAMP_DEG),
     "ack_ok_seq1_all90": lambda: p.encode_ack(1, Status.OK, [90.0] * 15),
-    "dexhand_open_palm": lambda: p.encode_dexhand_v1(OPEN_PALM),
-    "dexhand_closed_fist": lambda: p.encode_dexhand_v1(CLOSED_FIST),
+    "dexhand_open_palm": lambda: dexhand_v1.encode(OPEN_PALM, dexhand_v1.load_stock_mapping()),
+    "dexhand_closed_fist": lambda: dexhand_v1.encode(CLOSED_FIST, dexhand_v1.load_stock_mapping()),
 }
 REFERENCE = {
     "heartbeat_seq7": reference_frame(0x02, 7, b""),
     "command_seq1_all90": reference_frame(0x01, 1, struct.pack("<15H", *[900] * 15)),
     "command_seq255_ramp": reference_frame(0x01, 255, struct.pack("<15H", *[123 * i for i in range(15)])),
     "ack_ok_seq1_all90": reference_frame(0x81, 1, b"\x00" + struct.pack("<15H", *[900] * 15)),
-    "dexhand_open_palm": reference_dexhand([180, 90, 180] * 4 + [180, 180, 180, 90] + [90] * 7),
-    "dexhand_closed_fist": reference_dexhand([90, 90, 90] * 4 + [120, 110, 120, 90] + [90] * 7),
+    # Per digit: flexion (its band's top when straight), the yaw centre, the tendon (its band's top); index, middle,
+    # ring, pinky, thumb; then the thumb rotation 120, the wrist at 90 / 45 / 90, four padding bytes.
+    "dexhand_open_palm": reference_dexhand([170, 93, 175, 175, 100, 175, 170, 90, 175, 170, 90, 175, 170, 45, 170,
+                                            120, 90, 45, 90, 0, 0, 0, 0]),
+    # Everything at 90 sits at the bands' low end, 150. Thumb MCP 120: 150 + 30/90 * 20 = 156.7 -> 157; its tendon
+    # follows the mean of PIP 110 and DIP 120: 150 + 25/90 * 20 = 155.6 -> 156.
+    "dexhand_closed_fist": reference_dexhand([150, 93, 150, 150, 100, 150, 150, 90, 150, 150, 90, 150, 157, 45, 156,
+                                              120, 90, 45, 90, 0, 0, 0, 0]),
 }
 THETA_VECTORS = [bytes.fromhex(v) for k, v in VECTORS.items() if not k.startswith("dexhand")]
 
@@ -124,7 +131,7 @@ def test_vectors_parse_back():
     assert p.decode_command(cmd_all90[0]) == (90.0,) * 15 and cmd_all90[0].seq == 1
     assert p.decode_command(cmd_ramp[0]) == tuple(RAMP_DEG) and cmd_ramp[0].seq == 255
     assert Ack.from_frame(ack[0]) == Ack(seq=1, status=Status.OK, applied_deg=(90.0,) * 15)
-    assert p.decode_dexhand_v1(bytes.fromhex(VECTORS["dexhand_closed_fist"]))[12:16] == (120, 110, 120, 90)
+    assert dexhand_v1.decode(bytes.fromhex(VECTORS["dexhand_closed_fist"]))[12:16] == (157, 45, 156, 120)
 
 
 def test_constants():
@@ -308,60 +315,6 @@ def test_other_encode_and_ack_errors():
             Ack.from_frame(frame)
     with pytest.raises(ProtocolError):
         p.decode_command(Frame(1, p.HEARTBEAT, 0, b""))
-
-
-# --- dexhand-v1 --------------------------------------------------------------------------------------------------
-
-
-def test_dexhand_mapping_rounding_and_clamping():
-    angles = [130.4, 140.5, 150.0,  # thumb mcp, pip, dip
-              200.0, 100.0, 121.0,  # index: flex clamps to 180, tendon mean 110.5 -> 111
-              -5.0, 90.0, 91.0,  # middle: flex clamps to 0, tendon 90.5 -> 91
-              170.0, 180.0, 250.0,  # ring: tendon of the clamped values, 180
-              95.0, 96.0, 97.0]  # pinky
-    data = p.decode_dexhand_v1(p.encode_dexhand_v1(angles))
-    assert data == (180, 90, 111, 0, 90, 91, 170, 90, 180, 95, 90, 97, 130, 141, 150, 90) + (90,) * 7
-
-
-def test_dexhand_data_never_reaches_the_markers():
-    rng = random.Random(8)
-    for _ in range(500):
-        frame = p.encode_dexhand_v1([rng.uniform(-50.0, 300.0) for _ in range(15)])
-        assert len(frame) == 28 and max(frame[2:25]) <= 180
-        assert (sum(frame[2:25]) + frame[25]) & 0xFF == 0xFF
-
-
-@pytest.mark.parametrize("values", [[90.0] * 14, [90.0] * 16, [90.0] * 14 + [math.nan], [90.0] * 14 + ["x"]])
-def test_dexhand_rejects_bad_values(values):
-    with pytest.raises(ProtocolError):
-        p.encode_dexhand_v1(values)
-
-
-def test_dexhand_decode_errors():
-    good = bytes.fromhex(VECTORS["dexhand_open_palm"])
-    for bad in (good[:-1], good + b"\xfd", b"\xfe\x00" + good[2:], good[:-1] + b"\x00"):
-        with pytest.raises(ProtocolError):
-            p.decode_dexhand_v1(bad)
-    corrupt = bytearray(good)
-    corrupt[10] += 1
-    with pytest.raises(ProtocolError):
-        p.decode_dexhand_v1(bytes(corrupt))
-
-
-def test_dexhand_parser_like_the_stock_firmware():
-    rng = random.Random(1)
-    frames = [p.encode_dexhand_v1([rng.uniform(90.0, 180.0) for _ in range(15)]) for _ in range(5)]
-    data = [p.decode_dexhand_v1(f) for f in frames]
-    parser = p.DexhandV1Parser()
-    assert [item for byte in b"".join(frames) for item in parser.feed(bytes([byte]))] == data
-    assert p.DexhandV1Parser().feed(b"\x00\x01\xfe\x02" + b"".join(frames)) == data  # junk without FE FE: harmless
-    bad = bytearray(frames[0])
-    bad[5] ^= 0x01
-    parser = p.DexhandV1Parser()
-    assert parser.feed(bytes(bad) + b"".join(frames[1:])) == data[1:] and parser.rejected == 1
-    # Junk that holds FE FE starts a false frame that swallows the first real header: that frame is lost, not more.
-    parser = p.DexhandV1Parser()
-    assert parser.feed(b"\xfe\xfe\x01\x02" + b"".join(frames)) == data[1:] and parser.rejected == 1
 
 
 def test_noise_posing_as_a_long_header_does_not_hold_back_the_frame_behind_it():

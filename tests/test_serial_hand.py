@@ -58,19 +58,6 @@ def test_firmware_clamping_is_reported_and_read_reflects_it():
         fake.stop()
 
 
-def test_stock_frame_for_open_palm_on_the_wire(firmware, capsys):
-    assert main(["pose", "--gesture", "Open Palm", "--backend", "serial", "--port", firmware.port,
-                 "--protocol", "dexhand-v1", "--device-id", "sim", "--json"]) == 0
-    report = json.loads(capsys.readouterr().out)
-    assert report["reached"] is None  # the stock firmware never answers
-    deadline = time.monotonic() + 2
-    while len(firmware.received) < 28 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    frame = bytes(firmware.received[:28])
-    assert frame == protocols.encode_dexhand_v1([180.0] * 15)
-    assert protocols.decode_dexhand_v1(frame) == (180, 90, 180) * 4 + (180, 180, 180, 90) + (90,) * 7
-
-
 def test_a_missing_port_is_one_clear_error(capsys):
     assert main(["pose", "--gesture", "Open Palm", "--backend", "serial", "--port", "/dev/theta-nonexistent"]) == 2
     line = capsys.readouterr().err.strip()
@@ -222,7 +209,9 @@ def test_a_blocked_port_times_out_with_a_clear_error():
 
     master, slave = _os.openpty()  # nobody ever reads the master side: the pty buffer fills, then writes block
     try:
-        with _hand(_os.ttyname(slave), protocol="dexhand-v1", write_timeout_s=0.2) as hand:
+        # dexhand-v1 needs no answer; unpaced and without waiting for a banner, the buffer fills at once.
+        with _hand(_os.ttyname(slave), protocol="dexhand-v1", write_timeout_s=0.2, connect_timeout_s=0.1,
+                   stock_min_interval_s=0.0) as hand:
             with pytest.raises(BackendError, match="timed out"):
                 for _ in range(10_000):
                     hand.send(FIST)

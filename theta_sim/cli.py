@@ -335,7 +335,8 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baud", type=int, help="serial backend: baud rate (default 115200)")
     parser.add_argument("--protocol", choices=("theta", "dexhand-v1"),
                         help="serial backend: theta (ours, acknowledged; the default) or dexhand-v1 (the stock "
-                             "DexHand firmware's frame, not acknowledged)")
+                             "DexHand firmware's frame, not acknowledged; the pose is resent every 0.25 s while "
+                             "connected, so the stock sketch's idle demo never starts)")
     parser.add_argument("--reconnect", action="store_true",
                         help="serial backend: reopen a vanished port with backoff")
     parser.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")

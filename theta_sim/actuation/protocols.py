@@ -1,4 +1,5 @@
-"""Wire formats of the real hand, ``theta`` v1 and the stock ``dexhand-v1`` (spec: ``docs/serial-protocol.md``).
+"""Wire formats of the real hand: ``theta`` v1 here, the stock ``dexhand-v1`` in ``dexhand_v1`` (spec:
+``docs/serial-protocol.md``).
 
 Bytes in, values out and back; no port and no clock, so the serial backend, firmware fakes and tests share one codec.
 """
@@ -13,7 +14,6 @@ from enum import IntEnum
 from typing import Literal
 
 from theta_sim.errors import ThetaSimError
-from theta_sim.joints import FINGERS, JOINT_NAMES
 
 PROTOCOLS: tuple[str, ...] = ("dexhand-v1", "theta")
 
@@ -258,68 +258,3 @@ def _later_valid_frame(buf: bytearray) -> int:
                 return start
         start = buf.find(SYNC, start + 1)
     return -1
-
-
-# --- dexhand-v1 (stock DexHand V1.0 firmware) ----------------------------------------------------------------------
-DEXHAND_V1_START, DEXHAND_V1_END = b"\xfe\xfe", b"\xfd\xfd"
-DEXHAND_V1_DATA_LEN, DEXHAND_V1_LEN = 23, 28
-_NEUTRAL = 90
-
-
-def encode_dexhand_v1(interior_deg: Sequence[float]) -> bytes:
-    """The 28-byte stock frame for a 15-angle command (interior degrees, JOINT_NAMES order).
-
-    Per finger: flex = MCP, yaw = 90, tendon = mean(PIP, DIP); thumb: MCP, PIP, DIP, 90; wrist and spare: 90.
-    Every byte is rounded and clamped to 0..180 (the stock firmware clamps further to its own limits), so data
-    bytes never reach the markers 0xFD / 0xFE.
-    """
-    clamped = (min(max(v, 0.0), 180.0) for v in _floats(interior_deg, "dexhand-v1", horn=False))
-    angle = dict(zip(JOINT_NAMES, clamped, strict=True))
-    data: list[int] = []
-    for finger in FINGERS:  # index, middle, ring, pinky: the stock order of bytes 0-11
-        tendon = (angle[f"{finger}_pip"] + angle[f"{finger}_dip"]) / 2.0
-        data += [_round_half_up(angle[f"{finger}_mcp"]), _NEUTRAL, _round_half_up(tendon)]
-    data += [_round_half_up(angle[f"thumb_{level}"]) for level in ("mcp", "pip", "dip")] + [_NEUTRAL]
-    data += [_NEUTRAL] * (DEXHAND_V1_DATA_LEN - len(data))  # wrist pitch / yaw / rotation, spare
-    body = bytes(data)
-    checksum = 255 - (sum(body) & 0xFF)  # makes (sum(data) + checksum) & 0xFF == 0xFF
-    return DEXHAND_V1_START + body + bytes((checksum,)) + DEXHAND_V1_END
-
-
-def decode_dexhand_v1(frame: bytes) -> tuple[int, ...]:
-    """The 23 data bytes of a stock frame; ProtocolError for a wrong length, marker or checksum."""
-    if len(frame) != DEXHAND_V1_LEN:
-        raise ProtocolError(f"dexhand-v1 frame must be {DEXHAND_V1_LEN} bytes, got {len(frame)}")
-    if frame[:2] != DEXHAND_V1_START or frame[-2:] != DEXHAND_V1_END:
-        raise ProtocolError(f"dexhand-v1 frame markers wrong: {frame[:2].hex()} ... {frame[-2:].hex()}")
-    data = bytes(frame[2 : 2 + DEXHAND_V1_DATA_LEN])
-    if (sum(data) + frame[2 + DEXHAND_V1_DATA_LEN]) & 0xFF != 0xFF:
-        raise ProtocolError("dexhand-v1 checksum mismatch")
-    return tuple(data)
-
-
-class DexhandV1Parser:
-    """A model (for tests) of the stock firmware's receiver as REFERENCE section 3 describes it, no better.
-
-    It waits for FE FE, collects 28 bytes and resets whether or not they formed a valid frame: no resync inside a
-    frame, so garbage holding FE FE costs the frames it overlaps.
-    """
-
-    def __init__(self) -> None:
-        self.rejected = 0  # 28-byte runs with a bad end marker or checksum
-        self._buf = bytearray()
-
-    def feed(self, data: bytes) -> list[tuple[int, ...]]:
-        out: list[tuple[int, ...]] = []
-        for byte in data:
-            if len(self._buf) < 2 and byte != 0xFE:  # still looking for the FE FE start
-                self._buf.clear()
-                continue
-            self._buf.append(byte)
-            if len(self._buf) == DEXHAND_V1_LEN:
-                try:
-                    out.append(decode_dexhand_v1(bytes(self._buf)))
-                except ProtocolError:
-                    self.rejected += 1
-                self._buf.clear()
-        return out

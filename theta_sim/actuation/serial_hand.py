@@ -6,8 +6,10 @@ go out in the chosen protocol:
 - ``theta``: our frame (docs/serial-protocol.md). Every frame is acknowledged with the targets the firmware holds;
   ``read()`` returns the joint angles those stand for. A missing ACK, a restarted firmware and lost frames are
   detected; with ``reconnect`` a vanished port is reopened with backoff.
-- ``dexhand-v1``: the stock firmware's 28-byte frame, which carries joint angles and is never acknowledged, so
-  ``read()`` has nothing to report.
+- ``dexhand-v1``: the stock firmware's 28-byte frame, which carries joint angles mapped onto the stock sketch's
+  byte bands (``dexhand_v1``) and is never acknowledged, so ``read()`` has nothing to report. ``connect`` waits for
+  the sketch's start-up banner, and a ``StockLink`` paces the frames and resends the held one so the sketch's idle
+  demo never starts.
 
 pyserial is imported here only, when a SerialHand connects.
 """
@@ -19,8 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from theta_sim.actuation import protocols
+from theta_sim.actuation import dexhand_v1, protocols
 from theta_sim.actuation.calibration import Calibration
+from theta_sim.actuation.stock_link import KEEPALIVE_S, MIN_INTERVAL_S, StockLink, await_banner
 from theta_sim.actuation.hand import Hand
 from theta_sim.errors import BackendError
 
@@ -46,6 +49,9 @@ class LinkStats:
     watchdog_events: int = 0
     clamped_by_firmware: int = 0  # commands the firmware had to clamp: its limits are narrower than the host's
     reconnects: int = 0
+    banner_seen: bool | None = None  # dexhand-v1: the stock sketch's start-up banner came at the last (re)connect
+    resent: int = 0  # dexhand-v1: keep-alive repeats of the held frame (not in sent)
+    superseded: int = 0  # dexhand-v1: commands replaced by a newer one before the pacing let them out
     statuses: list[str] = field(default_factory=list)  # status of every ACK, newest last (bounded)
 
 
@@ -69,6 +75,10 @@ class SerialHand(Hand):
         reconnect: bool = False
         reconnect_give_up_s: float = 10.0
         slew_deg_per_s: float | None = None  # largest horn speed sent, per servo; None: as fast as commanded
+        stock_sketch: str = dexhand_v1.DEFAULT_SKETCH  # dexhand-v1: the entry of the stock-firmware mapping
+        stock_mapping_file: str | None = None  # dexhand-v1: a mapping file of your own (default: the shipped one)
+        stock_keepalive_s: float | None = KEEPALIVE_S  # dexhand-v1: resend the held frame this often (None: never)
+        stock_min_interval_s: float = MIN_INTERVAL_S  # dexhand-v1: at most one frame per this many seconds
 
     def __init__(self, config: Config | None = None, calibration: Calibration | None = None) -> None:
         config = config or self.Config()
@@ -86,6 +96,11 @@ class SerialHand(Hand):
         self._seq = 0
         self._last_ack: protocols.Ack | None = None
         self._booted = False
+        self._stock_mapping = None
+        self._stock_link: StockLink | None = None
+        if self.config.protocol == "dexhand-v1":
+            self._stock_mapping = dexhand_v1.load_stock_mapping(self.config.stock_sketch,
+                                                                self.config.stock_mapping_file)
 
     @property
     def reports_pose(self) -> bool:
@@ -107,8 +122,20 @@ class SerialHand(Hand):
         self._parser = protocols.FrameParser()
         if self.config.protocol == "theta":  # is anyone there speaking theta? (after the Mega's reset on open)
             self._exchange(protocols.encode_heartbeat(self._next_seq()), self.config.connect_timeout_s)
+            return
+        self._await_stock_banner()
+        self._stock_link = StockLink(self._write, self.stats, min_interval_s=self.config.stock_min_interval_s,
+                                     keepalive_s=self.config.stock_keepalive_s)
+
+    def _await_stock_banner(self) -> None:
+        # Opening the port reset the Mega: a frame sent now would go to its bootloader.
+        self.stats.banner_seen = await_banner(lambda: self._serial.read(max(1, self._serial.in_waiting)),
+                                              self.config.connect_timeout_s)
 
     def _disconnect(self) -> None:
+        if self._stock_link is not None:
+            link, self._stock_link = self._stock_link, None
+            link.close()
         if self._serial is not None:
             self._serial.close()
             self._serial = None
@@ -116,8 +143,7 @@ class SerialHand(Hand):
     # -- sending ------------------------------------------------------------------------------------------------
     def _write_servos(self, horn_deg: np.ndarray) -> None:
         if self.config.protocol == "dexhand-v1":
-            self._write(protocols.encode_dexhand_v1(self.servo_map.joint_angles(horn_deg)))
-            self.stats.sent += 1
+            self._stock_link.submit(dexhand_v1.encode(self.servo_map.joint_angles(horn_deg), self._stock_mapping))
             return
         ack = self._exchange(protocols.encode_command(self._next_seq(), horn_deg))
         if ack.status == protocols.Status.CLAMPED:
@@ -132,7 +158,8 @@ class SerialHand(Hand):
     HEARTBEAT_PERIOD_S = 0.1  # well inside the firmware's 500 ms watchdog
 
     def settle(self, seconds: float) -> None:
-        """Hold the pose for ``seconds`` of wall time; with theta, heartbeats keep the firmware's watchdog fed."""
+        """Hold the pose for ``seconds`` of wall time; with theta, heartbeats keep the firmware's watchdog fed (with
+        dexhand-v1 the StockLink's keep-alive resends do the same for the stock sketch's idle timer)."""
         self._require_connected()
         end = time.monotonic() + seconds
         while (left := end - time.monotonic()) > 0:
@@ -256,6 +283,8 @@ class SerialHand(Hand):
                 self._serial = self._open()
                 self._parser = protocols.FrameParser()
                 self.stats.reconnects += 1
+                if self.config.protocol == "dexhand-v1":
+                    self._await_stock_banner()  # the new port reset the Mega again
                 return
             except BackendError:
                 if time.monotonic() + delay > give_up:
