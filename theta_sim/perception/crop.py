@@ -67,21 +67,45 @@ class HandCrop:
     def cut(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The masked hand of ``image`` (RGB uint8 H x W x 3; ``mask`` bool H x W) as uint8 size x size x 3:
         pixels outside the hand black, the box's part outside the view black."""
-        import cv2
-
         if image.shape[:2] != mask.shape:
             raise ThetaSimError(f"hand crop: image {image.shape[:2]} and mask {mask.shape} differ in size")
-        mask, extent = _main_blobs_and_extent(mask)
+        return self._cut(image, *_main_blobs_and_extent(mask))
+
+    def cut_upscaled(self, image: np.ndarray, small_mask: np.ndarray) -> np.ndarray:
+        """:meth:`cut` with the mask found at a smaller size (the segmenter's): stray blobs are dropped and the
+        hand's extent found at that size, where it costs a tenth, then the mask is scaled up to the image."""
+        height, width = image.shape[:2]
+        small_mask, extent = _main_blobs_and_extent(small_mask)
+        if extent is not None:
+            sx, sy = width / small_mask.shape[1], height / small_mask.shape[0]
+            extent = (extent[0] * sx, extent[1] * sy, extent[2] * sx, extent[3] * sy)
+        return self._cut(image, upscale_mask(small_mask, width, height), extent)
+
+    def _cut(self, image: np.ndarray, mask: np.ndarray, extent) -> np.ndarray:
+        import cv2
+
         x0, y0, x1, y1 = self._box(extent, mask.shape)
         height, width = mask.shape
         canvas = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
         sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
         if sx1 > sx0 and sy1 > sy0:
-            region = image[sy0:sy1, sx0:sx1] * mask[sy0:sy1, sx0:sx1, None]
-            canvas[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = region
-        shrinking = canvas.shape[0] > self.size
-        return cv2.resize(canvas, (self.size, self.size), interpolation=cv2.INTER_AREA if shrinking else
-                          cv2.INTER_LINEAR)
+            keep = mask[sy0:sy1, sx0:sx1].view(np.uint8)  # bool and uint8 share their bytes: no copy
+            cv2.copyTo(image[sy0:sy1, sx0:sx1], keep, canvas[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0])
+        return shrink_to(canvas, self.size, self.size)
+
+
+def shrink_to(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``image`` resized to width x height: area-averaged when shrinking, halving exactly while it is at least twice
+    the size (a whole-factor INTER_AREA is a plain box average, several times faster than an odd factor), linear
+    when growing. Live inference and training both shrink their views and crops with it."""
+    import cv2
+
+    while image.shape[0] >= 2 * height and image.shape[1] >= 2 * width:
+        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    if image.shape[:2] == (height, width):
+        return image
+    shrinking = image.shape[0] > height
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
 
 
 def main_blobs(mask: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS, bin_edges_deg
 from theta_sim.perception.bins import TEMPERATURE, expected_angles, predicted_bins
-from theta_sim.perception.crop import HandCrop, upscale_mask
+from theta_sim.perception.crop import HandCrop, shrink_to
 from theta_sim.perception.hsv import HsvBand
 from theta_sim.perception.views import stack_views
 from theta_sim.twin.cameras import CAMERA_NAMES
@@ -39,6 +39,8 @@ MASK_THRESHOLD = 0.5  # the paper's soft-mask threshold
 MORPHOLOGY_PX = 3
 SEGMENTER_MEAN = np.array([0.485, 0.456, 0.406], np.float32)  # perception.models' (ImageNet) normalisation
 SEGMENTER_STD = np.array([0.229, 0.224, 0.225], np.float32)
+_NORMALISE_SCALE = (1 / (255 * SEGMENTER_STD)).reshape(1, 3, 1, 1).astype(np.float32)
+_NORMALISE_OFFSET = (-SEGMENTER_MEAN / SEGMENTER_STD).reshape(1, 3, 1, 1).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -110,20 +112,18 @@ class HandSegmenter:
         self.hsv_band = hsv_band
 
     def _resize(self, image: np.ndarray) -> np.ndarray:
-        import cv2
-
-        if image.shape[:2] == (self.height, self.width):
-            return image
-        shrinking = image.shape[0] > self.height
-        method = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
-        return cv2.resize(image, (self.width, self.height), interpolation=method)
+        # A 640x480 view is halved exactly first, so it takes the path a 320x240 training render took.
+        return shrink_to(image, self.width, self.height)
 
     def segment(self, images: list[np.ndarray]) -> list[np.ndarray]:
         """Hand masks (bool, segmenter size) of RGB images already at the segmenter's size, batched in one run."""
         import cv2
 
-        batch = (np.stack(images).astype(np.float32) / 255.0 - SEGMENTER_MEAN) / SEGMENTER_STD
-        logits = self.session.run(None, {"image": batch.transpose(0, 3, 1, 2).copy()})[0]
+        # (x / 255 - mean) / std as one multiply-add per pixel, straight into the (batch, 3, H, W) layout
+        batch = np.stack(images).transpose(0, 3, 1, 2).astype(np.float32)
+        batch *= _NORMALISE_SCALE
+        batch += _NORMALISE_OFFSET
+        logits = self.session.run(None, {"image": batch})[0]
         # softmax over the two classes; hand probability > 0.5 is logit(hand) > logit(background)
         soft = 1 / (1 + np.exp(logits[:, 0] - logits[:, 1]))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (MORPHOLOGY_PX, MORPHOLOGY_PX))
@@ -194,4 +194,4 @@ def classifier_views(originals: list[np.ndarray], resized: list[np.ndarray], mas
     original view cut around its hand (the mask scaled up to it). Training builds its inputs with this too."""
     if crop is None:
         return [np.where(mask[..., None], image, 0).astype(np.uint8) for mask, image in zip(masks, resized)]
-    return [crop.cut(view, upscale_mask(mask, view.shape[1], view.shape[0])) for mask, view in zip(masks, originals)]
+    return [crop.cut_upscaled(view, mask) for mask, view in zip(masks, originals)]
