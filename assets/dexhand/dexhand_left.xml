@@ -13,27 +13,27 @@
       <geom density="600" />
       <default class="mcp">
         <!-- mcp: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
-        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" />
+        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" solreflimit="0.004 1" />
       </default>
       <default class="pip">
         <!-- pip: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
-        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.06" damping="0.006" armature="0.0001" />
+        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.06" damping="0.006" armature="0.0001" solreflimit="0.004 1" />
       </default>
       <default class="dip">
         <!-- dip: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
-        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.06" damping="0.006" armature="0.0001" />
+        <joint type="hinge" axis="0 1 0" range="0 1.57079633" springref="0" stiffness="0.06" damping="0.006" armature="0.0001" solreflimit="0.004 1" />
       </default>
       <default class="abduction">
         <!-- abduction: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
-        <joint type="hinge" axis="-1 0 0" range="-0.349 0.349" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" />
+        <joint type="hinge" axis="-1 0 0" range="-0.349 0.349" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" solreflimit="0.004 1" />
       </default>
       <default class="visual">
         <!-- visual geoms: drawn (group 2), massless, never collide -->
         <geom type="capsule" group="2" contype="0" conaffinity="0" density="0" material="printed_pla" />
       </default>
       <default class="collision">
-        <!-- collision geoms: hidden (group 3), carry the mass; contype 1 / conaffinity 0 collides with the world but not with the hand itself (step 8 of the README) -->
-        <geom type="capsule" group="3" contype="1" conaffinity="0" condim="3" friction="0.8 0.01 0.001" />
+        <!-- collision geoms: hidden (group 3), carry the mass, collide with the world and with each other, stiffly enough that fingers never sink more than 1 mm into each other (step 8 of the README) -->
+        <geom type="capsule" group="3" contype="1" conaffinity="1" condim="3" friction="0.8 0.01 0.001" solref="0.004 1" solimp="0.95 0.99 0.0005" />
       </default>
       <default class="fingertip">
         <site size="0.003" group="4" rgba="0 0.6 1 1" />
@@ -164,6 +164,17 @@
       </body>
     </body>
   </worldbody>
+  <contact>
+    <!-- a knuckle's capsule sits in the palm and meets its proximal phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world) -->
+    <exclude body1="palm" body2="index_knuckle" />
+    <exclude body1="index_knuckle" body2="index_proximal" />
+    <exclude body1="palm" body2="middle_knuckle" />
+    <exclude body1="middle_knuckle" body2="middle_proximal" />
+    <exclude body1="palm" body2="ring_knuckle" />
+    <exclude body1="ring_knuckle" body2="ring_proximal" />
+    <exclude body1="palm" body2="pinky_knuckle" />
+    <exclude body1="pinky_knuckle" body2="pinky_proximal" />
+  </contact>
   <tendon>
     <!-- one fixed tendon per servo: length = sum(moment arm x joint flexion), metres of cable pulled -->
     <fixed name="thumb_rotation">

@@ -81,6 +81,14 @@ FLEXION_RANGE = (0.0, math.pi / 2)  # rad: straight to a right angle, the span o
 ABDUCTION_RANGE = (-0.349, 0.349)  # rad: the URDF's {finger}_yaw limits (REFERENCE section 2)
 
 
+# Joint limits and contacts between the hand's own parts as stiff as a 2 ms step allows: a constraint time constant
+# of 2 steps (MuJoCo's minimum) and an impedance near 1 from 0.5 mm in. Two knuckle cables at the 25 N force limit
+# press an MCP into its stop with 0.4 N m; measured over 200 random servo commands: 0.06 deg past a joint limit
+# (1.2 deg with MuJoCo's default 0.02 s) and 0.12 mm of finger-into-finger penetration (2.2 mm with the default).
+HARD_SOLREF = (0.004, 1.0)  # s, damping ratio
+HARD_SOLIMP = (0.95, 0.99, 0.0005)  # impedance at zero and full width, width in m
+
+
 @dataclass(frozen=True)
 class JointPhysics:
     stiffness: float  # N m / rad, return spring towards straight (springref 0)

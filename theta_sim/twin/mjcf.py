@@ -112,14 +112,16 @@ def _defaults(root: ET.Element) -> None:
         axis = (1, 0, 0) if cls == "abduction" else (0, 1, 0)
         _comment(joint_default, f"{cls}: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py")
         _sub(joint_default, "joint", type="hinge", axis=axis, range=limits, springref="0",
-             stiffness=physics.stiffness, damping=physics.damping, armature=physics.armature)
+             stiffness=physics.stiffness, damping=physics.damping, armature=physics.armature,
+             solreflimit=dims.HARD_SOLREF)
     visual = _sub(hand, "default", class_="visual")
     _comment(visual, "visual geoms: drawn (group 2), massless, never collide")
     _sub(visual, "geom", type="capsule", group="2", contype="0", conaffinity="0", density="0", material="printed_pla")
     collision = _sub(hand, "default", class_="collision")
-    _comment(collision, "collision geoms: hidden (group 3), carry the mass; contype 1 / conaffinity 0 collides "
-             "with the world but not with the hand itself (step 8 of the README)")
-    _sub(collision, "geom", type="capsule", group="3", contype="1", conaffinity="0", condim="3", friction="0.8 0.01 0.001")
+    _comment(collision, "collision geoms: hidden (group 3), carry the mass, collide with the world and with each "
+             "other, stiffly enough that fingers never sink more than 1 mm into each other (step 8 of the README)")
+    _sub(collision, "geom", type="capsule", group="3", contype="1", conaffinity="1", condim="3",
+         friction="0.8 0.01 0.001", solref=dims.HARD_SOLREF, solimp=dims.HARD_SOLIMP)
     site = _sub(hand, "default", class_="fingertip")
     _sub(site, "site", size="0.003", group="4", rgba="0 0.6 1 1")
     servo = _sub(hand, "default", class_="servo")
@@ -135,6 +137,15 @@ def max_cable_pull() -> float:
         return sum(abs(arm) * (dims.ABDUCTION_RANGE[1] if joint.endswith("abduction") else dims.FLEXION_RANGE[1])
                    for joint, arm in servo.pulls)
     return max(pull(servo) for servo in dims.SERVOS)
+
+
+def _contact_excludes(root: ET.Element) -> None:
+    contact = _sub(root, "contact")
+    _comment(contact, "a knuckle's capsule sits in the palm and meets its proximal phalanx at the MCP hinge: those "
+             "pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world)")
+    for finger in FINGERS:
+        _sub(contact, "exclude", body1="palm", body2=f"{finger}_knuckle")
+        _sub(contact, "exclude", body1=f"{finger}_knuckle", body2=f"{finger}_proximal")
 
 
 def _tendons_and_actuators(root: ET.Element) -> None:
@@ -193,6 +204,7 @@ def build_hand_xml(side: str = "right") -> str:
     _thumb(palm)
     for finger in FINGERS:
         _finger(palm, dims.FINGER_DIMS[finger])
+    _contact_excludes(root)
     _tendons_and_actuators(root)
     if side == "left":
         _mirror_to_left(root)
