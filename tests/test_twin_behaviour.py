@@ -58,9 +58,13 @@ def test_a_fist_closes_within_half_a_second(sim_hand):
 
 @pytest.mark.parametrize("servo", SERVOS, ids=lambda s: s.name)
 def test_each_servo_moves_its_own_joints_and_no_others(sim_hand, servo):
-    # Without gravity: a curled finger's weight tips its other joints by ~1 deg against their springs (cables
-    # cannot push), which is physics, not cross-talk between servos.
+    # Without gravity and contacts: a curled finger's weight tips its other joints by ~1 deg against their springs
+    # (cables cannot push), and a finger abducted into its neighbour pushes it; both are physics, not cross-talk
+    # between servos, which is what this test looks for.
+    import mujoco
+
     sim_hand.model.opt.gravity[:] = 0
+    sim_hand.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     horns = np.array([c.offset_deg for c in sim_hand.calibration.ordered()])  # every cable just taut
     index = [s.name for s in SERVOS].index(servo.name)
     horns[index] += 30.0 * sim_hand.calibration.ordered()[index].direction  # pull this one cable by 30 deg of horn

@@ -71,7 +71,7 @@ def test_links_and_fixed_joints(urdf: yourdfpy.URDF, model: mujoco.MjModel) -> N
     assert urdf.base_link == "palm"
     for tip in TIPS:
         assert urdf.joint_map[f"{tip}_fixed"].type == "fixed"
-    assert urdf.joint_map["index_base_fixed"].type == "fixed"
+    assert urdf.joint_map["thumb_base_fixed"].type == "fixed"  # a body without a hinge: a fixed joint
 
 
 def _assert_fk_matches(urdf: yourdfpy.URDF, model: mujoco.MjModel) -> None:

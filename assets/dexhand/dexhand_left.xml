@@ -47,9 +47,9 @@
   <worldbody>
     <body name="palm" childclass="dexhand" pos="0 0 0.05">
       <!-- palm frame: x palm normal (fingers flex towards +x), y towards the thumb, z towards the fingers -->
-      <geom name="palm" class="visual" type="box" size="0.011 0.0425 0.0375" pos="0 0.0245 0.0375" />
-      <geom name="palm_collision" class="collision" type="box" size="0.011 0.0425 0.0375" pos="0 0.0245 0.0375" />
-      <geom name="forearm" class="visual" type="cylinder" material="printed_pla_dark" fromto="0 0.0245 0 0 0.0245 -0.05" size="0.025" />
+      <geom name="palm" class="visual" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 0.02455 0.0365" />
+      <geom name="palm_collision" class="collision" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 0.02455 0.0365" />
+      <geom name="forearm" class="visual" type="cylinder" material="printed_pla_dark" fromto="0 0.02455 0 0 0.02455 -0.05" size="0.025" />
       <!-- thumb: all three hinges about the reference's first thumb axis, so it curls across the palm -->
       <body name="thumb_base" pos="0.027 0.0015 0.0127" quat="0.897598131 0.389529818 0.0190296411 0.205479897">
         <geom class="visual" type="sphere" size="0.0102" />
@@ -70,94 +70,86 @@
           </body>
         </body>
       </body>
-      <body name="index_knuckle" pos="-0.0039 -0.0098 0.0849" quat="0.999390827 0.0348994967 0 0">
-        <joint name="index_abduction" class="abduction" />
-        <geom class="visual" type="sphere" size="0.0084" />
-        <geom class="collision" fromto="0 0 0 0 0 0.012" size="0.008" />
-        <body name="index_base" pos="0 0 0.012">
-          <body name="index_proximal" pos="0 0 0">
-            <joint name="index_mcp" class="mcp" />
-            <geom class="visual" fromto="0 0 0 0 0 0.0452" size="0.008" />
-            <geom class="collision" fromto="0 0 0 0 0 0.0452" size="0.008" />
-            <body name="index_middle" pos="0 0 0.0452">
-              <joint name="index_pip" class="pip" />
-              <geom class="visual" fromto="0 0 0 0 0 0.03" size="0.008" />
-              <geom class="collision" fromto="0 0 0 0 0 0.03" size="0.008" />
-              <body name="index_distal" pos="0 0 0.03">
-                <joint name="index_dip" class="dip" />
-                <geom class="visual" fromto="0 0 0 0 0 0.022" size="0.00736" />
-                <geom class="collision" fromto="0 0 0 0 0 0.022" size="0.00736" />
-                <site name="index_tip" pos="0 0 0.022" class="fingertip" />
-              </body>
+      <body name="index_knuckle" pos="-0.0039 -0.0098 0.0849">
+        <joint name="index_abduction" class="abduction" axis="-0.9961 -0.087 -0.0174" />
+        <geom class="visual" type="sphere" size="0.0082" />
+        <geom class="collision" size="0.0082" fromto="0 0 0 0.00787841507 0.000548169787 0.00417152806" />
+        <body name="index_proximal" pos="0.0086 -0.0076 0.0036">
+          <joint name="index_mcp" class="mcp" axis="-0.0879981617 0.993679242 0.069698544" />
+          <geom class="visual" fromto="-0.000721584926 0.00814816979 0.000571528061 -0.00542158493 0.00694816979 0.0454715281" size="0.0082" />
+          <geom class="collision" fromto="-0.000721584926 0.00814816979 0.000571528061 -0.00542158493 0.00694816979 0.0454715281" size="0.0082" />
+          <body name="index_middle" pos="-0.0047 -0.0012 0.0449">
+            <joint name="index_pip" class="pip" axis="-0.0879981617 0.993679242 0.069698544" />
+            <geom class="visual" fromto="-0.00052798897 0.00596207545 0.000418191264 -0.00182798897 0.00366207545 0.0303181913" size="0.006" />
+            <geom class="collision" fromto="-0.00052798897 0.00596207545 0.000418191264 -0.00182798897 0.00366207545 0.0303181913" size="0.006" />
+            <body name="index_distal" pos="-0.0013 -0.0023 0.0299">
+              <joint name="index_dip" class="dip" axis="-0.0879981617 0.993679242 0.069698544" />
+              <geom class="visual" fromto="-0.00052798897 0.00596207545 0.000418191264 -0.00114298415 0.00487400706 0.0145630804" size="0.006" />
+              <geom class="collision" fromto="-0.00052798897 0.00596207545 0.000418191264 -0.00114298415 0.00487400706 0.0145630804" size="0.006" />
+              <site name="index_tip" pos="-0.00140284127 0.00441425985 0.0205397941" class="fingertip" />
             </body>
           </body>
         </body>
       </body>
-      <body name="middle_knuckle" pos="-0.0029 0.014 0.091" quat="1 0 0 0">
-        <joint name="middle_abduction" class="abduction" />
-        <geom class="visual" type="sphere" size="0.0084" />
-        <geom class="collision" fromto="0 0 0 0 0 0.0118" size="0.008" />
-        <body name="middle_base" pos="0 0 0.0118">
-          <body name="middle_proximal" pos="0 0 0">
-            <joint name="middle_mcp" class="mcp" />
-            <geom class="visual" fromto="0 0 0 0 0 0.0475" size="0.008" />
-            <geom class="collision" fromto="0 0 0 0 0 0.0475" size="0.008" />
-            <body name="middle_middle" pos="0 0 0.0475">
-              <joint name="middle_pip" class="pip" />
-              <geom class="visual" fromto="0 0 0 0 0 0.0315" size="0.008" />
-              <geom class="collision" fromto="0 0 0 0 0 0.0315" size="0.008" />
-              <body name="middle_distal" pos="0 0 0.0315">
-                <joint name="middle_dip" class="dip" />
-                <geom class="visual" fromto="0 0 0 0 0 0.024" size="0.00736" />
-                <geom class="collision" fromto="0 0 0 0 0 0.024" size="0.00736" />
-                <site name="middle_tip" pos="0 0 0.024" class="fingertip" />
-              </body>
+      <body name="middle_knuckle" pos="-0.0029 0.014 0.091">
+        <joint name="middle_abduction" class="abduction" axis="-1 0 0" />
+        <geom class="visual" type="sphere" size="0.0082" />
+        <geom class="collision" size="0.0082" fromto="0 0 0 0.0078 0.0002 0.004" />
+        <body name="middle_proximal" pos="0.0078 -0.008 0.004">
+          <joint name="middle_mcp" class="mcp" axis="0 1 0" />
+          <geom class="visual" fromto="0 0.0082 0 -0.004 0.0102 0.0472" size="0.0082" />
+          <geom class="collision" fromto="0 0.0082 0 -0.004 0.0102 0.0472" size="0.0082" />
+          <body name="middle_middle" pos="-0.004 0.002 0.0472">
+            <joint name="middle_pip" class="pip" axis="0 1 0" />
+            <geom class="visual" fromto="0 0.0063 0 0 0.0063 0.0316" size="0.0063" />
+            <geom class="collision" fromto="0 0.0063 0 0 0.0063 0.0316" size="0.0063" />
+            <body name="middle_distal" pos="0 0 0.0316">
+              <joint name="middle_dip" class="dip" axis="0 1 0" />
+              <geom class="visual" fromto="0 0.0063 0 0 0.0063 0.0147" size="0.0063" />
+              <geom class="collision" fromto="0 0.0063 0 0 0.0063 0.0147" size="0.0063" />
+              <site name="middle_tip" pos="0 0.0063 0.021" class="fingertip" />
             </body>
           </body>
         </body>
       </body>
-      <body name="ring_knuckle" pos="-0.002 0.0386 0.0871" quat="0.999048222 -0.0436193874 0 0">
-        <joint name="ring_abduction" class="abduction" />
-        <geom class="visual" type="sphere" size="0.0084" />
-        <geom class="collision" fromto="0 0 0 0 0 0.0118" size="0.008" />
-        <body name="ring_base" pos="0 0 0.0118">
-          <body name="ring_proximal" pos="0 0 0">
-            <joint name="ring_mcp" class="mcp" />
-            <geom class="visual" fromto="0 0 0 0 0 0.0452" size="0.008" />
-            <geom class="collision" fromto="0 0 0 0 0 0.0452" size="0.008" />
-            <body name="ring_middle" pos="0 0 0.0452">
-              <joint name="ring_pip" class="pip" />
-              <geom class="visual" fromto="0 0 0 0 0 0.03" size="0.008" />
-              <geom class="collision" fromto="0 0 0 0 0 0.03" size="0.008" />
-              <body name="ring_distal" pos="0 0 0.03">
-                <joint name="ring_dip" class="dip" />
-                <geom class="visual" fromto="0 0 0 0 0 0.022" size="0.00736" />
-                <geom class="collision" fromto="0 0 0 0 0 0.022" size="0.00736" />
-                <site name="ring_tip" pos="0 0 0.022" class="fingertip" />
-              </body>
+      <body name="ring_knuckle" pos="-0.002 0.0386 0.0871">
+        <joint name="ring_abduction" class="abduction" axis="-0.9962 0.0867 -0.001" />
+        <geom class="visual" type="sphere" size="0.0082" />
+        <geom class="collision" size="0.0082" fromto="0 0 0 0.00780684117 1.39134285e-05 0.00394879843" />
+        <body name="ring_proximal" pos="0.0071 -0.0081 0.0049">
+          <joint name="ring_mcp" class="mcp" axis="0.0862001427 0.989501638 -0.116000192" />
+          <geom class="visual" fromto="0.00070684117 0.00811391343 -0.000951201574 -0.00269315883 0.0159139134 0.0434487984" size="0.0082" />
+          <geom class="collision" fromto="0.00070684117 0.00811391343 -0.000951201574 -0.00269315883 0.0159139134 0.0434487984" size="0.0082" />
+          <body name="ring_middle" pos="-0.0034 0.0078 0.0444">
+            <joint name="ring_pip" class="pip" axis="0.0862001427 0.989501638 -0.116000192" />
+            <geom class="visual" fromto="0.000517200856 0.00593700983 -0.000696001152 0.000817200856 0.00943700983 0.0291039988" size="0.006" />
+            <geom class="collision" fromto="0.000517200856 0.00593700983 -0.000696001152 0.000817200856 0.00943700983 0.0291039988" size="0.006" />
+            <body name="ring_distal" pos="0.0003 0.0035 0.0298">
+              <joint name="ring_dip" class="dip" axis="0.0862001427 0.989501638 -0.116000192" />
+              <geom class="visual" fromto="0.000517200856 0.00593700983 -0.000696001152 0.00065717131 0.00756999845 0.0132077306" size="0.006" />
+              <geom class="collision" fromto="0.000517200856 0.00593700983 -0.000696001152 0.00065717131 0.00756999845 0.0132077306" size="0.006" />
+              <site name="ring_tip" pos="0.000717158647 0.00826985072 0.0191664728" class="fingertip" />
             </body>
           </body>
         </body>
       </body>
-      <body name="pinky_knuckle" pos="-0.0014 0.0593 0.0788" quat="0.995396198 -0.0958457525 0 0">
-        <joint name="pinky_abduction" class="abduction" />
-        <geom class="visual" type="sphere" size="0.00735" />
-        <geom class="collision" fromto="0 0 0 0 0 0.0118" size="0.007" />
-        <body name="pinky_base" pos="0 0 0.0118">
-          <body name="pinky_proximal" pos="0 0 0">
-            <joint name="pinky_mcp" class="mcp" />
-            <geom class="visual" fromto="0 0 0 0 0 0.0408" size="0.007" />
-            <geom class="collision" fromto="0 0 0 0 0 0.0408" size="0.007" />
-            <body name="pinky_middle" pos="0 0 0.0408">
-              <joint name="pinky_pip" class="pip" />
-              <geom class="visual" fromto="0 0 0 0 0 0.027" size="0.007" />
-              <geom class="collision" fromto="0 0 0 0 0 0.027" size="0.007" />
-              <body name="pinky_distal" pos="0 0 0.027">
-                <joint name="pinky_dip" class="dip" />
-                <geom class="visual" fromto="0 0 0 0 0 0.02" size="0.00644" />
-                <geom class="collision" fromto="0 0 0 0 0 0.02" size="0.00644" />
-                <site name="pinky_tip" pos="0 0 0.02" class="fingertip" />
-              </body>
+      <body name="pinky_knuckle" pos="-0.0014 0.0593 0.0788">
+        <joint name="pinky_abduction" class="abduction" axis="-0.9807 0.1949 -0.0168" />
+        <geom class="visual" type="sphere" size="0.0082" />
+        <geom class="collision" size="0.0082" fromto="0 0 0 0.00769823829 -0.000684251307 0.00397642808" />
+        <body name="pinky_proximal" pos="0.0061 -0.0086 0.0054">
+          <joint name="pinky_mcp" class="mcp" axis="0.194907108 0.965335206 -0.173606332" />
+          <geom class="visual" fromto="0.00159823829 0.00791574869 -0.00142357192 -0.000901761711 0.0185157487 0.0378764281" size="0.0082" />
+          <geom class="collision" fromto="0.00159823829 0.00791574869 -0.00142357192 -0.000901761711 0.0185157487 0.0378764281" size="0.0082" />
+          <body name="pinky_middle" pos="-0.0025 0.0106 0.0393">
+            <joint name="pinky_pip" class="pip" axis="0.194907108 0.965335206 -0.173606332" />
+            <geom class="visual" fromto="0.00105249839 0.00521281011 -0.00093747419 0.00145249839 0.00991281011 0.0256625258" size="0.0054" />
+            <geom class="collision" fromto="0.00105249839 0.00521281011 -0.00093747419 0.00145249839 0.00991281011 0.0256625258" size="0.0054" />
+            <body name="pinky_distal" pos="0.0004 0.0047 0.0266">
+              <joint name="pinky_dip" class="dip" axis="0.194907108 0.965335206 -0.173606332" />
+              <geom class="visual" fromto="0.00105249839 0.00521281011 -0.00093747419 0.00123906143 0.00740492594 0.0114689686" size="0.0054" />
+              <geom class="collision" fromto="0.00105249839 0.00521281011 -0.00093747419 0.00123906143 0.00740492594 0.0114689686" size="0.0054" />
+              <site name="pinky_tip" pos="0.00131901703 0.00834440416 0.0167860155" class="fingertip" />
             </body>
           </body>
         </body>
@@ -165,7 +157,8 @@
     </body>
   </worldbody>
   <contact>
-    <!-- a knuckle's capsule sits in the palm and meets its proximal phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world) -->
+    <!-- a knuckle's capsule (and the thumb's base) sits in the palm, and a knuckle meets its proximal phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world) -->
+    <exclude body1="palm" body2="thumb_proximal" />
     <exclude body1="palm" body2="index_knuckle" />
     <exclude body1="index_knuckle" body2="index_proximal" />
     <exclude body1="palm" body2="middle_knuckle" />

@@ -16,27 +16,56 @@ from dataclasses import dataclass
 from theta_sim.joints import FINGERS
 
 
+# The DexHand URDF the fingers are measured from (CC BY-NC-SA, read, not shipped): its joint origins composed into
+# the palm frame, which is exactly the frame of its link `index_bulk_1` (every rpy in the file is zero, so every
+# link frame is parallel to the palm's), and the extents of its STL meshes (scale 0.001).
+URDF_SOURCE = "iotdesignshop/dexhand_description urdf/dexhand-right.urdf and meshes/right/*.stl, commit 211b0ea"
+
+
 @dataclass(frozen=True)
 class FingerDims:
+    """One finger's hinges (URDF joint origins and axes, palm frame, m) and its phalanges' sizes (mesh extents, m).
+
+    The URDF's joint origins sit on one side face of the phalanges (each phalanx spans from 0 to -width along the
+    flexion axis), so the finger's centre plane lies half a width inside; the hinge *lines* are what the twin
+    shares with the URDF.
+    """
     name: str
-    knuckle: tuple[float, float, float]  # abduction hinge position in the palm frame, m
-    splay_deg: float  # rest splay of the finger about the palm normal, + tilts the tip towards the thumb
-    yaw_to_mcp: float  # abduction hinge -> MCP hinge, m
-    proximal: float  # MCP -> PIP, m
-    middle: float  # PIP -> DIP, m
-    distal: float  # DIP -> fingertip, m
-    radius: float  # phalanx capsule radius, m
+    abduction_pos: tuple[float, float, float]  # `{finger}_yaw` origin
+    abduction_axis: tuple[float, float, float]  # `{finger}_yaw` axis negated: + tilts the tip towards the pinky
+    mcp_pos: tuple[float, float, float]  # `{finger}_pitch` origin
+    pip_pos: tuple[float, float, float]  # `{finger}_knuckle` origin
+    dip_pos: tuple[float, float, float]  # `{finger}_tip` origin
+    flexion_axis: tuple[float, float, float]  # shared by pitch, knuckle and tip: + flexes towards the palm (+x)
+    widths: tuple[float, float, float]  # proximal (plp), middle (mlp), distal (tip) mesh extents along the axis
+    tip_length: float  # DIP origin -> the farthest point of the tip mesh, along the middle phalanx
+
+    @property
+    def proximal(self) -> float:
+        """MCP -> PIP hinge, m."""
+        return math.dist(self.mcp_pos, self.pip_pos)
+
+    @property
+    def middle(self) -> float:
+        """PIP -> DIP hinge, m."""
+        return math.dist(self.pip_pos, self.dip_pos)
 
 
-# Knuckle positions and segment lengths: REFERENCE section 2 (dexhand_description URDF, composed bulk offsets).
-# Distal lengths: "fingertip segments are roughly 20-25 mm" (REFERENCE), scaled with the finger.
-# Splay: "flexion axes ... splayed by up to ~11 degrees" (REFERENCE); the pinky takes the 11.
-# Radii: 16 mm wide fingers on a ~24 mm knuckle pitch (knuckle y positions above), 14 mm for the pinky.
+# Joint origins and axes: URDF_SOURCE, joints {finger}_yaw / _pitch / _knuckle / _tip (0.1 mm, 4 decimals).
+# Widths and tip lengths: the meshes {finger}_plp_1, _mlp_1, _tip_1 (0.1 mm).
 FINGER_DIMS: dict[str, FingerDims] = {
-    "index": FingerDims("index", (-0.0039, 0.0098, 0.0849), 4.0, 0.0120, 0.0452, 0.0300, 0.022, 0.0080),
-    "middle": FingerDims("middle", (-0.0029, -0.0140, 0.0910), 0.0, 0.0118, 0.0475, 0.0315, 0.024, 0.0080),
-    "ring": FingerDims("ring", (-0.0020, -0.0386, 0.0871), -5.0, 0.0118, 0.0452, 0.0300, 0.022, 0.0080),
-    "pinky": FingerDims("pinky", (-0.0014, -0.0593, 0.0788), -11.0, 0.0118, 0.0408, 0.0270, 0.020, 0.0070),
+    "index": FingerDims("index", (-0.0039, 0.0098, 0.0849), (0.9961, -0.0870, 0.0174),
+                        (0.0047, 0.0174, 0.0885), (0.0000, 0.0186, 0.1334), (-0.0013, 0.0209, 0.1633),
+                        (0.0880, 0.9937, -0.0697), (0.0164, 0.0120, 0.0120), 0.0202),
+    "middle": FingerDims("middle", (-0.0029, -0.0140, 0.0910), (1.0, 0.0, 0.0),
+                         (0.0049, -0.0060, 0.0950), (0.0009, -0.0080, 0.1422), (0.0009, -0.0080, 0.1738),
+                         (0.0, 1.0, 0.0), (0.0164, 0.0126, 0.0126), 0.0210),
+    "ring": FingerDims("ring", (-0.0020, -0.0386, 0.0871), (0.9962, 0.0867, 0.0010),
+                       (0.0051, -0.0305, 0.0920), (0.0017, -0.0383, 0.1364), (0.0020, -0.0418, 0.1662),
+                       (-0.0862, 0.9895, 0.1160), (0.0164, 0.0120, 0.0120), 0.0200),
+    "pinky": FingerDims("pinky", (-0.0014, -0.0593, 0.0788), (0.9807, 0.1949, 0.0168),
+                        (0.0047, -0.0507, 0.0842), (0.0022, -0.0613, 0.1235), (0.0026, -0.0660, 0.1501),
+                        (-0.1949, 0.9653, 0.1736), (0.0164, 0.0108, 0.0108), 0.0180),
 }
 assert tuple(FINGER_DIMS) == FINGERS
 
@@ -67,9 +96,11 @@ THUMB_DIMS = ThumbDims(
     pip_twist_deg=-35.0,
 )
 
-# Palm: a box spanning the knuckles (y from the pinky's outer edge to the index's) up to just below them, 22 mm thick.
-PALM_HALF_SIZE = (0.011, 0.0425, 0.0375)  # m, half extents along x, y, z
-PALM_CENTRE = (0.0, -0.0245, 0.0375)  # m, palm frame
+# Palm: a box over the four bulk meshes' extents (URDF_SOURCE: x -15.0..20.5 mm, the middle bulk's thumb mount
+# left out; y -69.9..20.8 mm), from the wrist up to 73 mm, clear of the proximal phalanges (the pinky's, lowest,
+# reaches down to 75.6 mm): 35.5 mm thick, 90.7 mm wide. The hand cover's thin shell adds up to 4.6 mm around it.
+PALM_HALF_SIZE = (0.01775, 0.04535, 0.0365)  # m, half extents along x, y, z
+PALM_CENTRE = (0.00275, -0.02455, 0.0365)  # m, palm frame
 WRIST_HEIGHT = 0.05  # m: the palm frame origin (upper wrist) above the floor in scene.xml; a forearm stub fills it
 
 # 3D-printed PLA: 1.24 g/cm^3 solid (PLA datasheets); printed parts at ~20-30 % infill plus walls weigh about half of

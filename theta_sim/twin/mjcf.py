@@ -53,12 +53,6 @@ def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
     return quat
 
 
-def _splay_quat(splay_deg: float) -> np.ndarray:
-    # Rotation about the palm normal (x); a negative angle tilts +z towards +y, i.e. the tip towards the thumb.
-    half = math.radians(-splay_deg) / 2
-    return np.array([math.cos(half), math.sin(half), 0.0, 0.0])
-
-
 def _phalanx(body: ET.Element, length: float, radius: float) -> None:
     _sub(body, "geom", class_="visual", fromto=(0, 0, 0, 0, 0, length), size=radius)
     _sub(body, "geom", class_="collision", fromto=(0, 0, 0, 0, 0, length), size=radius)
@@ -85,12 +79,34 @@ def _digit_chain(parent: ET.Element, digit: str, lengths: tuple[float, float, fl
 
 
 def _finger(palm: ET.Element, finger: dims.FingerDims) -> None:
-    knuckle = _sub(palm, "body", name=f"{finger.name}_knuckle", pos=finger.knuckle, quat=_splay_quat(finger.splay_deg))
-    _sub(knuckle, "joint", name=f"{finger.name}_abduction", class_="abduction")
-    _sub(knuckle, "geom", class_="visual", type="sphere", size=finger.radius * 1.05)
-    _sub(knuckle, "geom", class_="collision", fromto=(0, 0, 0, 0, 0, finger.yaw_to_mcp), size=finger.radius)
-    mcp_mount = _sub(knuckle, "body", name=f"{finger.name}_base", pos=(0, 0, finger.yaw_to_mcp))
-    _digit_chain(mcp_mount, finger.name, (finger.proximal, finger.middle, finger.distal), finger.radius)
+    """The abduction, MCP, PIP and DIP hinges on the URDF's joint origins and axes (every frame parallel to the
+    palm's, as in the URDF), each phalanx a capsule on the finger's centre plane, half its width from the face the
+    joint origins lie on."""
+    axis = np.asarray(finger.flexion_axis) / np.linalg.norm(finger.flexion_axis)
+    hinges = [np.asarray(finger.abduction_pos), np.asarray(finger.mcp_pos), np.asarray(finger.pip_pos),
+              np.asarray(finger.dip_pos)]
+    knuckle = _sub(palm, "body", name=f"{finger.name}_knuckle", pos=hinges[0])
+    _sub(knuckle, "joint", name=f"{finger.name}_abduction", class_="abduction", axis=finger.abduction_axis)
+    proximal_width = finger.widths[0]
+    _sub(knuckle, "geom", class_="visual", type="sphere", size=proximal_width / 2)
+    _sub(knuckle, "geom", class_="collision", size=proximal_width / 2,
+         fromto=(0, 0, 0, *(hinges[1] - hinges[0] - axis * proximal_width / 2)))
+    parent, parent_pos = knuckle, hinges[0]
+    along = hinges[3] - hinges[2]
+    along /= np.linalg.norm(along)  # the distal phalanx continues the middle one
+    ends = [hinges[2], hinges[3], hinges[3] + along * finger.tip_length]
+    for level, start, end, width in zip(LEVELS, hinges[1:], ends, finger.widths):
+        segment = {"mcp": "proximal", "pip": "middle", "dip": "distal"}[level]
+        body = _sub(parent, "body", name=f"{finger.name}_{segment}", pos=start - parent_pos)
+        _sub(body, "joint", name=f"{finger.name}_{level}", class_=level, axis=axis)
+        radius = width / 2
+        centre = -axis * radius  # on the finger's centre plane
+        tip = end - start + centre - (along * radius if level == "dip" else 0.0)  # the cap ends where the mesh does
+        for cls in ("visual", "collision"):
+            _sub(body, "geom", class_=cls, fromto=(*centre, *tip), size=radius)
+        if level == "dip":
+            _sub(body, "site", name=f"{finger.name}_tip", pos=end - start + centre, class_="fingertip")
+        parent, parent_pos = body, start
 
 
 def _thumb(palm: ET.Element) -> None:
@@ -141,8 +157,10 @@ def max_cable_pull() -> float:
 
 def _contact_excludes(root: ET.Element) -> None:
     contact = _sub(root, "contact")
-    _comment(contact, "a knuckle's capsule sits in the palm and meets its proximal phalanx at the MCP hinge: those "
-             "pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world)")
+    _comment(contact, "a knuckle's capsule (and the thumb's base) sits in the palm, and a knuckle meets its proximal "
+             "phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, "
+             "and the palm is welded to the world)")
+    _sub(contact, "exclude", body1="palm", body2="thumb_proximal")  # the thumb's base is mounted in the palm
     for finger in FINGERS:
         _sub(contact, "exclude", body1="palm", body2=f"{finger}_knuckle")
         _sub(contact, "exclude", body1=f"{finger}_knuckle", body2=f"{finger}_proximal")
@@ -245,7 +263,7 @@ def build_scene_xml(side: str = "right") -> str:
 
 def hand_centre_height() -> float:
     """World height of the point the cameras aim at: halfway up the open hand."""
-    top = max(f.knuckle[2] + f.yaw_to_mcp + f.proximal + f.middle + f.distal for f in dims.FINGER_DIMS.values())
+    top = max(f.dip_pos[2] + f.tip_length for f in dims.FINGER_DIMS.values())
     return dims.WRIST_HEIGHT + top / 2
 
 
