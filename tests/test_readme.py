@@ -19,6 +19,8 @@ CANNOT_RUN = {
     "$SLURM_ARRAY_TASK_ID": "needs a Slurm cluster",
     "/scratch/part-": "needs a Slurm cluster",
     "make test": "is this suite",
+    "~/dexhand_description": "needs the DexHand's URDF package, not ours to ship (tests/test_part_meshes.py builds one)",
+    "out/dexhand-meshes/scene.xml": "needs the model the command before it writes from that package",
 }
 
 
@@ -42,7 +44,7 @@ def test_every_readme_command_is_either_run_or_named_as_needing_hardware():
     every = [c for block in code_blocks("bash") for c in commands(block)]
     skipped = [c for c in every if c not in [r for block in code_blocks("bash") for r in runnable(block)]]
     assert len(every) > 20 and all(any(p in c for p in CANNOT_RUN) for c in skipped)
-    assert len(skipped) <= 5, f"most README commands should run without hardware; skipped: {skipped}"
+    assert len(skipped) <= 7, f"most README commands should run without hardware; skipped: {skipped}"
 
 
 @pytest.fixture(scope="module")

@@ -313,6 +313,15 @@ def cmd_build_model(args) -> None:
     from theta_sim.twin.model import ASSET_DIR
     from theta_sim.twin.mjcf import write_model as write_dexhand
 
+    if args.dexhand_description is not None:
+        from theta_sim.twin.part_meshes import write_model_with_meshes
+
+        if args.out is None:
+            raise CommandError("--dexhand-description needs --out DIR: the DexHand's meshes are not ours to ship, so "
+                               "they never go into assets/")
+        for path in write_model_with_meshes(args.dexhand_description, args.out):
+            print(f"wrote {path}")
+        return
     if args.out is not None and args.hand == "both":
         raise CommandError("--out needs --hand dexhand or --hand operator (the two models live in two folders)")
     written = []
@@ -340,6 +349,9 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reconnect", action="store_true",
                         help="serial backend: reopen a vanished port with backoff")
     parser.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")
+    parser.add_argument("--scene", type=Path, metavar="XML",
+                        help="sim backend: the MJCF scene to simulate (default: the shipped twin; e.g. the twin with "
+                             "the DexHand's own meshes that `build-model --dexhand-description` writes)")
 
 
 def create_backend(args):
@@ -349,6 +361,12 @@ def create_backend(args):
     options = {name: getattr(args, name) for name in ("port", "baud", "protocol") if getattr(args, name) is not None}
     if args.reconnect:
         options["reconnect"] = True
+    if getattr(args, "scene", None) is not None:
+        if args.backend != "sim":
+            raise CommandError(f"--scene is for the sim backend, not {args.backend}")
+        if not args.scene.is_file():
+            raise CommandError(f"--scene {args.scene}: no such file")
+        options["scene"] = args.scene
     return create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options)
 
 
@@ -574,6 +592,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="which model to write (default %(default)s)")
     build.add_argument("--out", type=Path, metavar="DIR",
                        help=f"folder to write to (default: {ASSET_DIR} and its operator_hand sibling)")
+    build.add_argument("--dexhand-description", type=Path, metavar="DIR",
+                       help="a local copy of the DexHand's URDF package (dexhand_description: urdf/ and meshes/): "
+                            "write the right-hand twin and its scene into --out drawn with the real part meshes "
+                            "(palm and fingers; collision stays simple); the meshes are copied to --out/meshes")
     build.set_defaults(run=cmd_build_model)
     return parser
 
