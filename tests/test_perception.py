@@ -85,6 +85,23 @@ def test_model_shapes():
         Segmenter("unet")
 
 
+def test_views_fusion_runs_each_view_alone_and_exports(tmp_path):
+    from theta_sim.perception.export import export_onnx
+
+    torch.manual_seed(0)
+    model = AngleClassifier(0.35, fusion="views").eval()
+    views = torch.rand(2, 9, 64, 64)
+    assert model(views).shape == (2, 15, 10)
+    assert model.net.features[0][0].in_channels == 3  # one RGB network shared by the three views
+    # the same as running the shared network on each view by hand and joining the three pooled feature vectors
+    pooled = [model.net.features(views[:, 3 * i:3 * i + 3]).mean(dim=(2, 3)) for i in range(3)]
+    by_hand = model.net.classifier(torch.cat(pooled, dim=1)).view(2, 15, 10)
+    assert torch.allclose(model(views), by_hand, atol=1e-6)
+    assert export_onnx(model, torch.rand(1, 9, 64, 64), tmp_path / "c.onnx", "views", "logits") < 1e-4
+    with pytest.raises(ThetaSimError, match="unknown fusion"):
+        AngleClassifier(0.35, fusion="late")
+
+
 def test_pretrained_weights_load_from_a_local_file_and_freeze(tmp_path):
     from torchvision.models import mobilenet_v2
 

@@ -236,7 +236,7 @@ def cmd_train(args) -> None:
     arrays = None
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
-                           "angle_loss": args.angle_loss} if model == "classifier" else {}
+                           "angle_loss": args.angle_loss, "fusion": args.fusion} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -542,6 +542,10 @@ def build_parser() -> argparse.ArgumentParser:
                                "(default %(default)s: the paper's loss alone)")
     training.add_argument("--augment", action="store_true",
                           help="classifier: scale and shift each input by a few per cent at random")
+    training.add_argument("--fusion", choices=("stack", "views"), default="stack",
+                          help="classifier: where the three views meet: stack (the paper's 9-channel first "
+                               "convolution) or views (one network shared by the views, their features joined "
+                               "before the last layer; beyond the paper); default %(default)s")
     training.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
     training.add_argument("--max-samples", type=int, metavar="N", help="use only the first N samples")
     training.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")

@@ -111,6 +111,7 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
             "temperature": TEMPERATURE, "hsv_band": hsv_band, **({"crop": crop.to_dict()} if crop else {}),
             "files": FILES,
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
+                           "fusion": classifier_config.fusion,
                            "trained_on": "segmenter masks" if classifier_config.crop_masks else "true masks",
                            "onnx_vs_torch_max_abs": difference},
             "segmenter": chosen.meta,

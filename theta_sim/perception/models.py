@@ -1,7 +1,8 @@
 """THETA's two networks, built from torchvision (training side: this module needs torch).
 
 - The classifier: torchvision ``mobilenet_v2`` with a 9-channel first convolution (three RGB views, stack_views'
-  layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-D).
+  layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-D); or, beyond the
+  paper, the same network shared by the three views with their features fused before the last layer.
 - The segmenter: binary hand / background. ``deeplabv3_resnet50`` as in the paper, or ``lraspp_mobilenet_v3_large``,
   the light variant fit for real time on a CPU. Both output (batch, 2, H, W) logits for RGB input normalised with
   ImageNet's mean and standard deviation (SEGMENTER_MEAN / SEGMENTER_STD), as torchvision's weights expect.
@@ -26,22 +27,44 @@ SEGMENTER_STD = (0.229, 0.224, 0.225)
 VIEW_CHANNELS = 9
 
 
-class AngleClassifier(nn.Module):
-    """MobileNetV2 on the 9-channel views -> (batch, 15, 10) bin logits."""
+FUSIONS = ("stack", "views")
 
-    def __init__(self, width_mult: float = 1.0, dropout: float = 0.2) -> None:
+
+class AngleClassifier(nn.Module):
+    """MobileNetV2 on the 9-channel views -> (batch, 15, 10) bin logits.
+
+    ``fusion`` says where the three views meet:
+    - ``stack`` (the paper's): one network whose first convolution takes all 9 channels at once, so the three
+      views are mixed pixel by pixel although they are not aligned (each sees the hand from another side);
+    - ``views``: one shared 3-channel MobileNetV2 runs on each view, and the three pooled feature vectors are
+      concatenated before the linear layer, so every view keeps its own features up to the end. The input is the
+      same 9-channel tensor either way, so the policy's interface does not change.
+    """
+
+    def __init__(self, width_mult: float = 1.0, dropout: float = 0.2, fusion: str = "stack") -> None:
         super().__init__()
         from torchvision.models import mobilenet_v2
 
-        self.width_mult = width_mult
+        if fusion not in FUSIONS:
+            raise ThetaSimError(f"unknown fusion {fusion!r}; choose one of {', '.join(FUSIONS)}")
+        self.width_mult, self.fusion = width_mult, fusion
         net = mobilenet_v2(weights=None, num_classes=NUM_JOINTS * NUM_BINS, width_mult=width_mult, dropout=dropout)
-        first = net.features[0][0]
-        net.features[0][0] = nn.Conv2d(VIEW_CHANNELS, first.out_channels, first.kernel_size, first.stride,
-                                       first.padding, bias=False)
+        if fusion == "stack":
+            first = net.features[0][0]
+            net.features[0][0] = nn.Conv2d(VIEW_CHANNELS, first.out_channels, first.kernel_size, first.stride,
+                                           first.padding, bias=False)
+        else:
+            views = VIEW_CHANNELS // 3
+            net.classifier[-1] = nn.Linear(views * net.last_channel, NUM_JOINTS * NUM_BINS)
         self.net = net
 
     def forward(self, views: torch.Tensor) -> torch.Tensor:
-        return self.net(views).view(views.shape[0], NUM_JOINTS, NUM_BINS)
+        batch = views.shape[0]
+        if self.fusion == "stack":
+            return self.net(views).view(batch, NUM_JOINTS, NUM_BINS)
+        features = self.net.features(views.reshape(batch * 3, 3, views.shape[2], views.shape[3]))
+        pooled = nn.functional.adaptive_avg_pool2d(features, 1).reshape(batch, -1)  # the 3 views side by side
+        return self.net.classifier(pooled).view(batch, NUM_JOINTS, NUM_BINS)
 
 
 class Segmenter(nn.Module):

@@ -60,6 +60,7 @@ class TrainConfig:
     schedule: str = "constant"  # learning rate over the run: constant (the paper's) or cosine decay to zero
     angle_loss: float = 0.0  # weight of the expected-angle L1 term (in bin widths) added to the focal loss
     augment: bool = False  # classifier: random scale and shift of each input, a few per cent
+    fusion: str = "stack"  # classifier: where the views meet (models.FUSIONS; stack = the paper's 9-channel input)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -206,7 +207,7 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
 
 def build_model(config: TrainConfig) -> nn.Module:
     """The untrained network a config describes (training and export build it the same way)."""
-    return AngleClassifier(config.width_mult) if config.model == "classifier" else Segmenter(config.segmenter)
+    return AngleClassifier(config.width_mult, fusion=config.fusion) if config.model == "classifier" else Segmenter(config.segmenter)
 
 
 def _build(config: TrainConfig) -> nn.Module:
