@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
-from theta_sim.perception.crop import HandCrop, upscale_mask  # noqa: E402
+from theta_sim.perception.crop import HandCrop  # noqa: E402
 from theta_sim.perception.export import export_onnx  # noqa: E402
 from theta_sim.perception.hsv import RED_GLOVE_BAND  # noqa: E402
 from theta_sim.perception.models import AngleClassifier, Segmenter  # noqa: E402
@@ -71,7 +71,8 @@ def stage_latencies(size: tuple[int, int], classifier_size: tuple[int, int], wid
         full = [np.random.default_rng(k).integers(0, 256, (480, 640, 3), dtype=np.uint8) for k in range(3)]
         hand = np.zeros((h, w), bool)
         hand[h // 3:2 * h // 3, w // 3:w // 2] = True  # about a hand's share of the view
-        result["crop"] = median_ms(lambda: [cutter.cut(f, upscale_mask(hand, 640, 480)) for f in full], repeats)
+        # as the policy cuts: the mask at the segmenter's size, scaled up inside the cut
+        result["crop"] = median_ms(lambda: [cutter.cut_upscaled(f, hand) for f in full], repeats)
     return result
 
 

@@ -56,16 +56,22 @@ def main() -> None:
         steps = int(args.seconds / hand.model.opt.timestep)
         timestep = hand.model.opt.timestep
         bare, _ = median_rate(bare_steps(hand.model, hand.data, steps), args.repeats)
+        # What the hand's contacts between its own parts cost: the same loop with contact detection off.
+        hand.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        no_contacts, _ = median_rate(bare_steps(hand.model, hand.data, steps), args.repeats)
+        hand.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         hand.reset()
         via_interface, _ = median_rate(interface_steps(hand, commands, steps), args.repeats)
         sizes = f"{hand.model.nbody - 1} bodies, {hand.model.njnt} joints, {hand.model.ntendon} tendons, {hand.model.nu} actuators"
 
-    rows = [("bare `mj_step` (baseline)", bare), ("SimHand, new command every 20 ms", via_interface)]
+    rows = [("bare `mj_step` (baseline)", bare), ("bare `mj_step`, contact detection off", no_contacts),
+            ("SimHand, new command every 20 ms", via_interface)]
     table = "\n".join(f"| {name} | {rate:,.0f} | {rate * timestep:,.0f}x | {rate / bare:.2f} |" for name, rate in rows)
     body = (f"## Physics: steps per second of `assets/dexhand/scene.xml`\n\n"
             f"{machine_line(('mujoco', 'numpy'))}\n\n"
             f"Scene: {sizes}; timestep {timestep * 1000:g} ms, implicitfast. Median of {args.repeats} runs of "
-            f"{args.seconds:g} simulated s each, one thread.\n\n"
+            f"{args.seconds:g} simulated s each, one thread. The servos hold a fist; the fingers, thumb and palm "
+            f"collide with each other, and the second row shows what detecting those contacts costs.\n\n"
             "| loop | steps/s | real-time factor | ratio to baseline |\n|---|---:|---:|---:|\n" + table + "\n")
     path = write_section("physics", body, args.out)
     print(body)

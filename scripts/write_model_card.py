@@ -53,13 +53,15 @@ def main() -> None:
     masks = "with the segmenter's own masks, as at inference" \
         if meta["classifier"].get("trained_on") == "segmenter masks" else "with ground-truth masks"
     notes = "\n" + args.notes.read_text().strip() + "\n" if args.notes else ""
+    fusion = ("one 3-channel network shared by the three views, their pooled features joined (fusion \"views\")"
+              if meta["classifier"].get("fusion") == "views" else "9 channels")
     last = {m: h[-1] for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
 
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
 weights: none can be downloaded on the machine that trained it).
 
-- Segmenter: {meta['segmenter']['arch']}, classifier: MobileNetV2 x{meta['classifier']['width_mult']}, 9 channels,
+- Segmenter: {meta['segmenter']['arch']}, classifier: MobileNetV2 x{meta['classifier']['width_mult']}, {fusion},
   15 x 10 bins; {inputs}; HSV filter: {'none' if meta['hsv_band'] is None else meta['hsv_band']}; softmax temperature {meta['temperature']}.
 - ONNX against torch on random inputs, largest difference in logits: classifier
   {meta['classifier']['onnx_vs_torch_max_abs']:.2g}, segmenter {meta['segmenter']['onnx_vs_torch_max_abs']:.2g}.
