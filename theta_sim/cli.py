@@ -361,7 +361,7 @@ def create_backend(args):
     options = {name: getattr(args, name) for name in ("port", "baud", "protocol") if getattr(args, name) is not None}
     if args.reconnect:
         options["reconnect"] = True
-    if getattr(args, "scene", None) is not None:
+    if args.scene is not None:
         if args.backend != "sim":
             raise CommandError(f"--scene is for the sim backend, not {args.backend}")
         if not args.scene.is_file():

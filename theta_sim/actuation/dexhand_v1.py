@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from theta_sim.actuation.protocols import ProtocolError
+from theta_sim.actuation.protocols import ProtocolError, round_half_up
 from theta_sim.errors import CalibrationError
 from theta_sim.joints import JOINT_NAMES, MAX_INTERIOR_DEG, MIN_INTERIOR_DEG
 
@@ -102,15 +102,11 @@ def load_stock_mapping(sketch: str = DEFAULT_SKETCH, path: str | Path | None = N
         raise CalibrationError(f"{what}: missing or malformed field ({error})") from None
 
 
-def _round_half_up(value: float) -> int:
-    return math.floor(value + 0.5)
-
-
 def _band_byte(interior_deg: float, band: tuple[int, int]) -> int:
     """Interior 90 (fully flexed) -> the band's low end, 180 (straight) -> its high end, linearly."""
     low, high = band
     fraction = (interior_deg - MIN_INTERIOR_DEG) / (MAX_INTERIOR_DEG - MIN_INTERIOR_DEG)
-    return _round_half_up(low + fraction * (high - low))
+    return round_half_up(low + fraction * (high - low))
 
 
 def _checked_angles(interior_deg: Sequence[float]) -> dict[str, float]:

@@ -64,7 +64,7 @@ class Status(IntEnum):
     BOOT = 7
 
 
-def _round_half_up(value: float) -> int:
+def round_half_up(value: float) -> int:
     # Not round(): Python rounds halves to even, the firmware (and most people) expect 90.5 -> 91.
     return math.floor(value + 0.5)
 
@@ -85,7 +85,7 @@ def _floats(values: Sequence[float], what: str, *, horn: bool) -> list[float]:
 
 
 def _pack_tenths(horn_deg: Sequence[float], what: str) -> bytes:
-    return _TARGETS.pack(*(_round_half_up(v * 10.0) for v in _floats(horn_deg, what, horn=True)))
+    return _TARGETS.pack(*(round_half_up(v * 10.0) for v in _floats(horn_deg, what, horn=True)))
 
 
 def _status(value: int) -> Status:

@@ -21,6 +21,7 @@ from theta_sim.dataset.labels import load_labels
 from theta_sim.dataset.layout import MASK_COLUMNS
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import bin_edges_deg
+from theta_sim.perception.crop import shrink_to
 from theta_sim.perception.views import stack_views
 
 
@@ -88,8 +89,8 @@ class ThetaDataset(Dataset[dict[str, Any]]):
         image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if mask else cv2.IMREAD_COLOR)
         if image is None:
             raise ThetaSimError(f"{path} (sample {sample.sample_id!r}): missing or unreadable image")
-        if self.size is not None and (image.shape[1], image.shape[0]) != self.size:
-            image = cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
+        if self.size is not None:
+            image = shrink_to(image, *self.size)  # the same resize as live inference (HandSegmenter)
         return image if mask else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)  # cv2 reads BGR; the model wants RGB
 
     def __getitem__(self, index: int) -> dict[str, Any]:

@@ -41,6 +41,12 @@ class FingerDims:
     tip_length: float  # DIP origin -> the farthest point of the tip mesh, along the middle phalanx
 
     @property
+    def body_origins(self) -> dict[str, tuple[float, float, float]]:
+        """Palm-frame origin of each of the finger's bodies: the URDF joint its hinge is (in chain order)."""
+        return {"knuckle": self.abduction_pos, "proximal": self.mcp_pos, "middle": self.pip_pos,
+                "distal": self.dip_pos}
+
+    @property
     def proximal(self) -> float:
         """MCP -> PIP hinge, m."""
         return math.dist(self.mcp_pos, self.pip_pos)
@@ -114,8 +120,9 @@ ABDUCTION_RANGE = (-0.349, 0.349)  # rad: the URDF's {finger}_yaw limits (REFERE
 
 # Joint limits and contacts between the hand's own parts as stiff as a 2 ms step allows: a constraint time constant
 # of 2 steps (MuJoCo's minimum) and an impedance near 1 from 0.5 mm in. Two knuckle cables at the 25 N force limit
-# press an MCP into its stop with 0.4 N m; measured over 200 random servo commands: 0.06 deg past a joint limit
-# (1.2 deg with MuJoCo's default 0.02 s) and 0.12 mm of finger-into-finger penetration (2.2 mm with the default).
+# press an MCP into its stop with 0.4 N m; measured over 200 random servo commands inside the calibration, 0.4 s
+# each: 0.12 deg past a joint limit (1.9 deg with MuJoCo's default 0.02 s) and 0.11 mm of one part sunk into
+# another (1.5 mm with the default).
 HARD_SOLREF = (0.004, 1.0)  # s, damping ratio
 HARD_SOLIMP = (0.95, 0.99, 0.0005)  # impedance at zero and full width, width in m
 

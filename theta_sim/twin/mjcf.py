@@ -45,7 +45,7 @@ def thumb_frame() -> np.ndarray:
     return np.column_stack([np.cross(axis, pointing), axis, pointing])
 
 
-def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
+def mat_to_quat(mat: np.ndarray) -> np.ndarray:
     import mujoco
 
     quat = np.zeros(4)
@@ -83,8 +83,7 @@ def _finger(palm: ET.Element, finger: dims.FingerDims) -> None:
     palm's, as in the URDF), each phalanx a capsule on the finger's centre plane, half its width from the face the
     joint origins lie on."""
     axis = np.asarray(finger.flexion_axis) / np.linalg.norm(finger.flexion_axis)
-    hinges = [np.asarray(finger.abduction_pos), np.asarray(finger.mcp_pos), np.asarray(finger.pip_pos),
-              np.asarray(finger.dip_pos)]
+    hinges = [np.asarray(pos) for pos in finger.body_origins.values()]  # abduction, MCP, PIP, DIP
     knuckle = _sub(palm, "body", name=f"{finger.name}_knuckle", pos=hinges[0])
     _sub(knuckle, "joint", name=f"{finger.name}_abduction", class_="abduction", axis=finger.abduction_axis)
     proximal_width = finger.widths[0]
@@ -112,7 +111,7 @@ def _finger(palm: ET.Element, finger: dims.FingerDims) -> None:
 def _thumb(palm: ET.Element) -> None:
     thumb = dims.THUMB_DIMS
     _comment(palm, "thumb: all three hinges about the reference's first thumb axis, so it curls across the palm")
-    base = _sub(palm, "body", name="thumb_base", pos=thumb.base, quat=_mat_to_quat(thumb_frame()))
+    base = _sub(palm, "body", name="thumb_base", pos=thumb.base, quat=mat_to_quat(thumb_frame()))
     _sub(base, "geom", class_="visual", type="sphere", size=thumb.radius * 1.2)
     _digit_chain(base, "thumb", (thumb.proximal, thumb.middle, thumb.distal), thumb.radius, thumb.pip_twist_deg)
 

@@ -23,7 +23,7 @@ from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import FINGERS
 from theta_sim.twin import dimensions as dims
-from theta_sim.twin.mjcf import HAND_FILES, SCENE_FILES, build_hand_xml, build_scene_xml
+from theta_sim.twin.mjcf import HAND_FILES, SCENE_FILES, build_hand_xml, build_scene_xml, mat_to_quat
 
 URDF_FILE = Path("urdf") / "dexhand-right.urdf"
 PALM_LINK = "index_bulk_1"  # its frame is the twin's palm frame
@@ -69,15 +69,17 @@ def read_part_meshes(description: Path) -> list[PartMesh]:
     if missing:
         raise ThetaSimError(f"{urdf_path} lacks the DexHand links {', '.join(missing)}: is it the DexHand's URDF?")
     palm = np.linalg.inv(urdf.get_transform(PALM_LINK))
-    body_origins = _twin_body_origins()
+    body_origins = {f"{finger}_{segment}": np.asarray(pos) for finger in FINGERS
+                    for segment, pos in dims.FINGER_DIMS[finger].body_origins.items()}
     parts = []
     for link, body in LINK_BODIES.items():
         in_palm = palm @ urdf.get_transform(link)
         if not np.allclose(in_palm[:3, :3], np.eye(3), atol=1e-6):
             raise ThetaSimError(f"{urdf_path}: link {link} is rotated at zero joint angles; the twin's frames are not")
-        if body != "palm" and np.linalg.norm(in_palm[:3, 3] - body_origins[body]) > FRAME_TOLERANCE_M:
-            raise ThetaSimError(f"{urdf_path}: link {link} sits {1000 * np.linalg.norm(in_palm[:3, 3] - body_origins[body]):.1f} mm "
-                                f"from the twin's {body}; the twin is built from {dims.URDF_SOURCE}")
+        off_by = 0.0 if body == "palm" else float(np.linalg.norm(in_palm[:3, 3] - body_origins[body]))
+        if off_by > FRAME_TOLERANCE_M:
+            raise ThetaSimError(f"{urdf_path}: link {link} sits {1000 * off_by:.1f} mm from the twin's {body}; the twin "
+                                f"is built from {dims.URDF_SOURCE}, so this package is another hand's")
         in_body = in_palm if body == "palm" else np.eye(4)
         for visual in urdf.link_map[link].visuals:
             mesh = visual.geometry.mesh if visual.geometry is not None else None
@@ -88,28 +90,9 @@ def read_part_meshes(description: Path) -> list[PartMesh]:
                 raise ThetaSimError(f"{urdf_path}: the mesh of {link}, {path}, does not exist")
             placed = in_body @ (visual.origin if visual.origin is not None else np.eye(4))
             scale = mesh.scale if mesh.scale is not None else 1.0
-            parts.append(PartMesh(link, body, path, tuple(placed[:3, 3]), _quat(placed[:3, :3]),
+            parts.append(PartMesh(link, body, path, tuple(placed[:3, 3]), tuple(mat_to_quat(placed[:3, :3])),
                                   tuple(np.broadcast_to(np.asarray(scale, float), 3))))
     return parts
-
-
-def _twin_body_origins() -> dict[str, np.ndarray]:
-    """Palm-frame origin of every finger body of the twin, from the dimension table."""
-    origins = {}
-    for finger in FINGERS:
-        table = dims.FINGER_DIMS[finger]
-        for segment, pos in (("knuckle", table.abduction_pos), ("proximal", table.mcp_pos),
-                             ("middle", table.pip_pos), ("distal", table.dip_pos)):
-            origins[f"{finger}_{segment}"] = np.asarray(pos)
-    return origins
-
-
-def _quat(rotation: np.ndarray) -> tuple[float, float, float, float]:
-    import mujoco
-
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=float).ravel())
-    return tuple(quat)
 
 
 def write_model_with_meshes(description: Path, out: Path) -> list[Path]:
