@@ -33,14 +33,15 @@ from theta_sim.actuation.servo_map import (
 )
 from theta_sim.actuation.sim import SimHand
 from theta_sim.errors import BackendError, CalibrationError, CommandError
-from theta_sim.joints import FINGERS, JOINT_NAMES, MAX_INTERIOR_DEG, MIN_INTERIOR_DEG, joint_index
+from theta_sim.joints import DIGITS, FINGERS, JOINT_NAMES, MAX_INTERIOR_DEG, MIN_INTERIOR_DEG, joint_index
 from theta_sim.twin.dimensions import SERVO_NAMES, SERVOS
 
 N = len(JOINT_NAMES)
 SHIPPED = json.loads(CALIBRATION_JSON.read_text())
 DEVICE_IDS = tuple(SHIPPED["devices"])
-PIPS = [joint_index(f"{f}_pip") for f in FINGERS]
-DIPS = [joint_index(f"{f}_dip") for f in FINGERS]
+# Every digit's PIP and DIP share one tendon, the thumb's too (it is built like a finger, as the DexHand's is).
+PIPS = [joint_index(f"{d}_pip") for d in DIGITS]
+DIPS = [joint_index(f"{d}_dip") for d in DIGITS]
 COUPLED = sorted(PIPS + DIPS)
 RecordingHand = backend_class("recording")  # the fake registered by tests/conftest.py
 
@@ -53,9 +54,9 @@ def _random_commands(seed: int, count: int, *, coupled_equal: bool) -> np.ndarra
         commands[:, DIPS] = commands[:, PIPS]
     else:
         # Every finger's DIP differs from its PIP by 1..40 degrees, on whichever side stays inside the range.
-        gap = rng.uniform(1.0, 40.0, size=(count, len(FINGERS)))
+        gap = rng.uniform(1.0, 40.0, size=(count, len(DIGITS)))
         pips = commands[:, PIPS]
-        up = rng.random((count, len(FINGERS))) < 0.5
+        up = rng.random((count, len(DIGITS))) < 0.5
         up = np.where(pips + gap > MAX_INTERIOR_DEG, False, np.where(pips - gap < MIN_INTERIOR_DEG, True, up))
         commands[:, DIPS] = np.where(up, pips + gap, pips - gap)
     return commands
@@ -313,7 +314,7 @@ BAD_SERVO_COMMANDS = [
     pytest.param([], ["got 0"], id="empty"),
     pytest.param(None, ["15 numbers"], id="None"),
     pytest.param([50.0] * 5 + [float("nan")] + [50.0] * 9, ["'index_tendon'", "finite"], id="nan"),
-    pytest.param([float("inf")] + [50.0] * 14, ["'thumb_rotation'", "finite"], id="inf"),
+    pytest.param([float("inf")] + [50.0] * 14, ["'thumb_knuckle_outward'", "finite"], id="inf"),
     pytest.param([50.0] * 14 + ["x"], ["'pinky_tendon'", "not a number"], id="string"),
     pytest.param({"index_mcp": 50.0}, ["unknown", "'index_mcp'", "missing"], id="joint-names-for-servos"),
 ]
@@ -390,8 +391,8 @@ CALIBRATION_EDITS = [
                  id="min-above-max"),
     pytest.param(lambda s: s["index_tendon"].update(min_deg=131.0), ["'index_tendon'", "min_deg < max_deg"],
                  id="min-equals-max"),
-    pytest.param(lambda s: s["thumb_flexor"].update(max_deg=200.0), ["'thumb_flexor'", "180"], id="max-past-travel"),
-    pytest.param(lambda s: s["thumb_flexor"].update(min_deg=-5.0), ["'thumb_flexor'", "0 <= min_deg"],
+    pytest.param(lambda s: s["thumb_tendon"].update(max_deg=200.0), ["'thumb_tendon'", "180"], id="max-past-travel"),
+    pytest.param(lambda s: s["thumb_tendon"].update(min_deg=-5.0), ["'thumb_tendon'", "0 <= min_deg"],
                  id="min-below-travel"),
     pytest.param(lambda s: s["ring_tendon"].update(offset_deg=5.0), ["'ring_tendon'", "offset_deg 5", "outside"],
                  id="offset-below-range"),
@@ -423,6 +424,23 @@ def test_bad_calibration_entries_raise_calibration_error(tmp_path, edit, fragmen
     assert "'sim'" in message
     for fragment in fragments:
         assert fragment in message, (fragment, message)
+
+
+@pytest.mark.parametrize("hold", [200.0, -1.0, "120", None, True, float("inf")])
+def test_a_bad_thumb_rotation_hold_angle_raises_calibration_error(tmp_path, hold):
+    document = copy.deepcopy(SHIPPED)
+    document["devices"]["sim"]["thumb_rotation_hold_deg"] = hold
+    with pytest.raises(CalibrationError, match="thumb_rotation_hold_deg") as info:
+        load_calibration("sim", _write(tmp_path, json.dumps(document)))
+    assert "'sim'" in str(info.value)
+
+
+def test_the_thumb_rotation_hold_angle_is_read_per_device(tmp_path):
+    document = copy.deepcopy(SHIPPED)
+    document["devices"]["sim"]["thumb_rotation_hold_deg"] = 131.5
+    assert load_calibration("sim", _write(tmp_path, json.dumps(document))).thumb_rotation_hold_deg == 131.5
+    del document["devices"]["sim"]["thumb_rotation_hold_deg"]  # an entry from before it existed: the stock rest
+    assert load_calibration("sim", _write(tmp_path, json.dumps(document))).thumb_rotation_hold_deg == 120.0
 
 
 def test_missing_calibration_file(tmp_path):
@@ -487,11 +505,11 @@ def test_calibration_error_is_a_value_error():
 
 def test_calibration_object_rejects_missing_and_unknown_servos():
     servos = dict(load_calibration().servos)
-    servos.pop("thumb_rotation")
+    servos.pop("thumb_tendon")
     servos["elbow"] = servos["index_tendon"]
     with pytest.raises(CalibrationError) as info:
         Calibration("x", servos)
-    assert "'thumb_rotation'" in str(info.value) and "'elbow'" in str(info.value)
+    assert "'thumb_tendon'" in str(info.value) and "'elbow'" in str(info.value)
 
 
 @pytest.mark.parametrize("device_id", DEVICE_IDS)
@@ -514,7 +532,7 @@ def test_shipped_calibration_loads_and_covers_a_full_fist(device_id):
 def test_example_device_has_inverted_ulnar_servos():
     calibration = load_calibration("dexhand-example")
     inverted = {name for name, servo in calibration.servos.items() if servo.inverted}
-    assert inverted == {f"{f}_knuckle_ulnar" for f in FINGERS}
+    assert inverted == {f"{f}_knuckle_ulnar" for f in FINGERS} | {"thumb_knuckle_inward"}
     mapping = ServoMap(calibration)
     for command in _random_commands(8, 30, coupled_equal=True):
         np.testing.assert_allclose(mapping.joint_angles(mapping.servo_angles(command)), command, atol=1e-6)
@@ -580,14 +598,15 @@ def test_context_manager_connects_and_disconnects():
 # ---- the twin ------------------------------------------------------------------------------------------------------------
 
 def test_sim_hand_reaches_the_command(sim_hand):
-    command = np.array([130, 120, 140, 100, 110, 110, 150, 95, 95, 120, 160, 160, 170, 130, 130], dtype=float)
+    # A pose in which no digit touches another (the thumb half raised), so every joint is where its cables put it.
+    command = np.array([160, 150, 150, 100, 110, 110, 150, 95, 95, 120, 160, 160, 170, 130, 130], dtype=float)
     sent = sim_hand.send(command)
     np.testing.assert_allclose(sent.joints, command, atol=1e-6)
     sim_hand.settle(1.0)
     reached = sim_hand.read()
     assert reached.shape == (N,)
     np.testing.assert_allclose(reached, command, atol=2.0)
-    np.testing.assert_allclose(sim_hand.read_abduction_deg(), 0.0, atol=1.0)
+    np.testing.assert_allclose(sim_hand.read_sideways_deg(), 0.0, atol=1.0)
     assert sim_hand.time == pytest.approx(1.0, abs=sim_hand.model.opt.timestep)
 
 
@@ -608,7 +627,7 @@ def test_sim_reset_returns_to_the_straight_hand(sim_hand):
     np.testing.assert_allclose(sim_hand.read(), 180.0, atol=1e-9)
     sim_hand.send(np.full(N, 100.0))
     sim_hand.settle(0.5)
-    assert np.all(sim_hand.read() < 150.0)
+    assert np.all(sim_hand.read() < 160.0)  # the thumb stops on the curled index finger, short of 100
     sim_hand.reset()
     assert sim_hand.time == 0.0
     np.testing.assert_allclose(sim_hand.read(), 180.0, atol=1e-9)

@@ -37,7 +37,8 @@ OPTIONS = {
     "build-model": ("--out",),
 }
 MCPS = [joint_index(f"{digit}_mcp") for digit in ("thumb", "index", "middle", "ring", "pinky")]
-ANGLES = "130,120,140,100,110,110,150,95,95,120,160,160,170,130,130"
+# A pose in which no digit touches another (thumb half raised, PIP = DIP), so the twin reaches every angle.
+ANGLES = "160,150,150,100,110,110,150,95,95,120,160,160,170,130,130"
 
 
 def _console_script() -> list[str]:
@@ -79,16 +80,20 @@ def _gesture_row(gesture_id: int, name: str, angles) -> list[str]:
 # ---- pose ---------------------------------------------------------------------------------------------------------
 
 def test_pose_gesture_json(capsys):
-    assert main(["pose", "--gesture", "Closed Fist", "--json"]) == 0
+    # Tripod Grasp: fingers curled, the thumb clear of them (in a fist it would rest on them, short of its angles).
+    assert main(["pose", "--gesture", "Tripod Grasp", "--json"]) == 0
     out, err = capsys.readouterr()
     data = json.loads(out)
     assert {"joints", "command", "reached"} <= set(data)
     assert data["joints"] == list(JOINT_NAMES)
     command, reached = np.array(data["command"]), np.array(data["reached"])
     assert command.shape == reached.shape == (15,)
-    np.testing.assert_array_equal(command[MCPS[1:]], 90.0)  # the fist as the gesture table has it
+    np.testing.assert_array_equal(command[MCPS], [146, 146, 142, 108, 106])  # as the gesture table has it
     np.testing.assert_allclose(reached[MCPS], command[MCPS], atol=3.0)
-    np.testing.assert_allclose(reached, command, atol=3.0)
+    coupled = command.copy()  # one tendon bends each digit's PIP and DIP to their mean
+    for digit in range(5):
+        coupled[3 * digit + 1: 3 * digit + 3] = command[3 * digit + 1: 3 * digit + 3].mean()
+    np.testing.assert_allclose(reached, coupled, atol=3.0)
     assert data["clamped_joints"] == [] and data["clamped_servos"] == []
     assert err == ""
 
@@ -334,7 +339,7 @@ def test_usage_errors_exit_2(capsys, argv):
 # ---- real processes ------------------------------------------------------------------------------------------------------
 
 def test_console_script_pose_json(tmp_path):
-    result = _run(["pose", "--gesture", "Closed Fist", "--json"], tmp_path)
+    result = _run(["pose", "--gesture", "Tripod Grasp", "--json"], tmp_path)
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert data["joints"] == list(JOINT_NAMES)

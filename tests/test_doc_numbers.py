@@ -21,7 +21,7 @@ DEXHAND_README = Path(__file__).resolve().parents[1] / "assets" / "dexhand" / "R
 MCP = [i for i, name in enumerate(JOINT_NAMES) if name.endswith("_mcp")]
 THUMB = [JOINT_NAMES.index(f"thumb_{joint}") for joint in ("mcp", "pip", "dip")]
 FINGER_FLEXIONS = [i for i, name in enumerate(JOINT_NAMES) if not name.startswith("thumb")]
-FINGER_PIP_DIP = [i for i in FINGER_FLEXIONS if not JOINT_NAMES[i].endswith("_mcp")]
+PIP_DIP = [i for i, name in enumerate(JOINT_NAMES) if not name.endswith("_mcp")]
 
 
 def _sentence(pattern: str) -> re.Match:
@@ -31,24 +31,45 @@ def _sentence(pattern: str) -> re.Match:
     return match
 
 
-@pytest.fixture(scope="module")
-def settled():
-    """Every shipped gesture on the twin after 1 s: (command, reached), as the README measured them."""
+def _settle_every_gesture(contacts: bool) -> dict:
+    import mujoco
+
     results = {}
     with SimHand() as hand:
+        if not contacts:
+            hand.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         for gesture in load_gestures():
             hand.reset()
             sent = hand.send(gesture.angles)
             hand.settle(1.0)
-            results[gesture.name] = (np.array(sent.requested), hand.read())
+            model, data = hand.simulation()
+            touching = any("world" not in (model.body(model.geom_bodyid[c.geom1]).name,
+                                           model.body(model.geom_bodyid[c.geom2]).name) for c in data.contact[:data.ncon])
+            results[gesture.name] = (np.array(sent.requested), hand.read(), touching)
     return results
 
 
+@pytest.fixture(scope="module")
+def settled():
+    """Every shipped gesture on the twin after 1 s, contacts off: (command, reached, touching), as the README
+    measured them."""
+    return _settle_every_gesture(contacts=False)
+
+
+@pytest.fixture(scope="module")
+def settled_with_contacts():
+    return _settle_every_gesture(contacts=True)
+
+
+def _coupled(command: np.ndarray) -> np.ndarray:
+    return flexion_rad_to_interior_deg(servo_map.reached_flexions(servo_map.cable_pulls_for(command))[:len(JOINT_NAMES)])
+
+
 def test_the_fist_shortfall_is_what_the_model_readme_says(settled):
-    found = _sentence(r'"Closed Fist" stops ([\d.]+) to ([\d.]+) deg short on the fingers and ([\d.]+) / ([\d.]+) / '
-                      r'([\d.]+) deg on the thumb')
+    found = _sentence(r'"Closed Fist" stops ([\d.]+) to ([\d.]+) deg short on the fingers and (-?[\d.]+) / (-?[\d.]+) / '
+                      r'(-?[\d.]+) deg on the thumb')
     low, high, *thumb = map(float, found.groups())
-    command, reached = settled[find_gesture(load_gestures(), "Closed Fist").name]
+    command, reached, _ = settled[find_gesture(load_gestures(), "Closed Fist").name]
     short = reached - command
     assert round(short[FINGER_FLEXIONS].min(), 2) == low and round(short[FINGER_FLEXIONS].max(), 2) == high
     assert [round(v, 2) for v in short[THUMB]] == thumb
@@ -58,12 +79,19 @@ def test_the_forty_gestures_reach_what_the_model_readme_says(settled):
     found = _sentence(r"MCPs within ([\d.]+) deg of the command; PIP/DIP within ([\d.]+) deg of the coupled target")
     mcp_said, pip_dip_said = map(float, found.groups())
     mcp_worst = pip_dip_worst = 0.0
-    for command, reached in settled.values():
-        coupled = flexion_rad_to_interior_deg(
-            servo_map.reached_flexions(servo_map.cable_pulls_for(command))[:len(JOINT_NAMES)])
+    for command, reached, _ in settled.values():
         mcp_worst = max(mcp_worst, np.abs(reached - command)[MCP].max())
-        pip_dip_worst = max(pip_dip_worst, np.abs(reached - coupled)[FINGER_PIP_DIP].max())
+        pip_dip_worst = max(pip_dip_worst, np.abs(reached - _coupled(command))[PIP_DIP].max())
     assert (round(mcp_worst, 2), round(pip_dip_worst, 2)) == (mcp_said, pip_dip_said)
+
+
+def test_the_contacts_in_the_forty_gestures_are_what_the_model_readme_says(settled_with_contacts):
+    found = _sentence(r"(\d+) of the 40 gestures end with the thumb touching the palm or a finger, and a digit stopped "
+                      r"that way misses its command by up to ([\d.]+) deg")
+    count, worst = int(found.group(1)), float(found.group(2))
+    touching = [(command, reached) for command, reached, touches in settled_with_contacts.values() if touches]
+    assert len(touching) == count
+    assert round(max(np.abs(reached - _coupled(command)).max() for command, reached in touching), 1) == worst
 
 
 def test_the_largest_coupling_error_is_what_the_model_readme_says():

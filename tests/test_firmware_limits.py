@@ -52,7 +52,7 @@ def test_a_table_from_the_users_calibration_file_names_that_file(tmp_path, capsy
 # e88ebd7, setup(), lines 162-181), and each THETA servo takes its stock counterpart's pin (firmware/README.md).
 STOCK_ATTACH = {"FON": 50, "FII": 51, "FTN": 48, "MON": 52, "MIN": 53, "MTN": 49, "ROI": 30, "RII": 31, "RTI": 26,
                 "LON": 28, "LII": 29, "LTI": 27, "TON": 47, "TII": 45, "TTN": 46, "TRN": 24}
-COUNTERPART = {"thumb_rotation": "TRN", "thumb_flexor": "TON", "thumb_tip_flexor": "TTN",
+COUNTERPART = {"thumb_knuckle_outward": "TON", "thumb_knuckle_inward": "TII", "thumb_tendon": "TTN",
                "index_knuckle_radial": "FON", "index_knuckle_ulnar": "FII", "index_tendon": "FTN",
                "middle_knuckle_radial": "MON", "middle_knuckle_ulnar": "MIN", "middle_tendon": "MTN",
                "ring_knuckle_radial": "RII", "ring_knuckle_ulnar": "ROI", "ring_tendon": "RTI",

@@ -87,6 +87,8 @@ def sim_limits() -> tuple[list[int], list[int], list[int]]:
 
 
 LO, HI, SAFE = sim_limits()
+# The angle the firmware holds the thumb's rotation servo at (not one of the 15), from the same calibration entry.
+HOLD_TENTHS = round(json.loads(CALIBRATION.read_text())["devices"]["sim"]["thumb_rotation_hold_deg"] * 10)
 # Inside every servo's limits, all different, so a servo swapped with another shows up.
 TARGETS = [450, 300, 600, 200, 900, 1200, 500, 700, 1000, 150, 350, 1300, 1050, 800, 250]
 
@@ -257,6 +259,15 @@ class SimulatedHand:
         fields = lines[-1].split()
         assert len(fields) == 18 and fields[16] == "T", lines[-1]
         return Pulses([float(f) for f in fields[1:16]], int(fields[17]))
+
+    def held_after(self, sim_ms: int) -> list[tuple[float, float, float]]:
+        """(median, shortest, longest) pulse of the held thumb rotation servo, per 100 ms line after sim_ms."""
+        out = []
+        for line in self.pulses_path.read_text().splitlines():
+            fields = line.split()
+            if line.startswith("HELD ") and len(fields) == 6 and int(fields[5]) > sim_ms:
+                out.append(tuple(float(f) for f in fields[1:4]))
+        return out
 
     def extremes_after(self, sim_ms: int) -> list[tuple[list[float], list[float]]]:
         """(shortest, longest) pulse of each servo, per 100 ms line stamped after sim_ms (whole lines only)."""
@@ -453,6 +464,18 @@ def test_the_watchdog_ack_carries_the_last_valid_frames_number(hand):
     assert watchdog is not None and (watchdog.status, watchdog.seq) == (WATCHDOG, valid.seq)
 
 
+def test_the_thumb_rotation_servo_holds_its_angle_whatever_the_commands(hand):
+    start = hand.settled_pulses().sim_ms
+    for targets in (TARGETS, HI, LO):
+        assert hand.command(targets).status == OK
+        hand.settled_pulses()
+    held = hand.held_after(start)
+    assert len(held) >= 3, hand.host_log()
+    for median, shortest, longest in held:  # every pulse of every 100 ms: the hold angle, to within an edge's error
+        for width in (median, shortest, longest):
+            assert abs(width - pulse_us(HOLD_TENTHS)) <= 1.0, (held, pulse_us(HOLD_TENTHS))
+
+
 def test_watchdog_goes_to_the_safe_pose(hand):
     ack = hand.command(TARGETS)
     assert ack.status == OK
@@ -467,9 +490,10 @@ def test_watchdog_goes_to_the_safe_pose(hand):
           f"(simulation at {speed:.2f}x real time)")
     assert 0.7 * WATCHDOG_S <= waited_sim <= 1.5 * WATCHDOG_S + 0.2
     assert_pulses(hand.settled_pulses(feed_watchdog=False), SAFE)
-    # One WATCHDOG ACK per silence, and no movement after it.
+    # One WATCHDOG ACK per silence, and no movement after it; the thumb's rotation stays where it was held.
     assert hand.read_ack(timeout=2 * WATCHDOG_S / max(speed, 0.1)) is None
     assert_pulses(hand.last_pulses(), SAFE)
+    assert all(abs(median - pulse_us(HOLD_TENTHS)) <= 1.0 for median, _, _ in hand.held_after(0))
 
 
 @pytest.mark.parametrize("hex_frame", [

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from theta_sim.joints import ABDUCTION_JOINT_NAMES, JOINT_NAMES
+from theta_sim.joints import SIDEWAYS_JOINT_NAMES, JOINT_NAMES
 from theta_sim.twin import mjcf
 from theta_sim.twin.cameras import CAMERA_NAMES, RIG_RADIUS
 from theta_sim.twin.dimensions import SERVO_NAMES, SERVOS
@@ -47,7 +47,7 @@ def test_left_hand_is_the_mirror_image_of_the_right():
 def test_joints_actuators_and_tendons_are_named(path):
     model = mujoco.MjModel.from_xml_path(str(path))
     joints = [model.joint(i).name for i in range(model.njnt)]
-    assert set(joints) == set(JOINT_NAMES) | set(ABDUCTION_JOINT_NAMES)
+    assert set(joints) == set(JOINT_NAMES) | set(SIDEWAYS_JOINT_NAMES)
     assert [j for j in joints if j in JOINT_NAMES] == list(JOINT_NAMES), "model order differs from JOINT_NAMES"
     assert model.nu == 15
     assert [model.actuator(i).name for i in range(model.nu)] == list(SERVO_NAMES)

@@ -57,7 +57,11 @@ def _one_sided(hand, pulls_deg: dict[str, float]) -> np.ndarray:
     {name: 300.0 for name in SERVO_NAMES},  # every servo at its calibrated maximum
 ], ids=["ulnar only", "unequal knuckles", "tendon past the stops", "all at maximum"])
 def test_sent_joints_predict_where_the_twin_settles(sim_hand, pulls_deg):
-    sim_hand.model.opt.gravity[:] = 0  # the statics model has no gravity
+    import mujoco
+
+    # The statics model has no gravity and no contacts (every servo at its maximum folds the thumb onto the fingers).
+    sim_hand.model.opt.gravity[:] = 0
+    sim_hand.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     sent = sim_hand.send_servos(_one_sided(sim_hand, pulls_deg))
     sim_hand.settle(1.5)
     # Within 2.5 deg: the twin's servos are stiff springs, not rigid, and its joint stops are soft.

@@ -12,7 +12,7 @@ import trimesh
 import yourdfpy
 
 from theta_sim.errors import ThetaSimError
-from theta_sim.joints import ABDUCTION_JOINT_NAMES, DIGITS, JOINT_NAMES
+from theta_sim.joints import SIDEWAYS_JOINT_NAMES, DIGITS, JOINT_NAMES
 from theta_sim.twin.mjcf import build_hand_xml
 from theta_sim.twin.urdf import DEFAULT_MODEL, export_urdf
 
@@ -54,8 +54,8 @@ def _mujoco_tips(model: mujoco.MjModel, data: mujoco.MjData, pose: dict[str, flo
 
 
 def test_actuated_joints_and_limits_match_mujoco(urdf: yourdfpy.URDF, model: mujoco.MjModel) -> None:
-    assert set(urdf.actuated_joint_names) == set(JOINT_NAMES) | set(ABDUCTION_JOINT_NAMES)
-    assert len(urdf.actuated_joint_names) == 19
+    assert set(urdf.actuated_joint_names) == set(JOINT_NAMES) | set(SIDEWAYS_JOINT_NAMES)
+    assert len(urdf.actuated_joint_names) == 20
     for name in urdf.actuated_joint_names:
         joint = urdf.joint_map[name]
         assert joint.type == "revolute"
@@ -71,7 +71,6 @@ def test_links_and_fixed_joints(urdf: yourdfpy.URDF, model: mujoco.MjModel) -> N
     assert urdf.base_link == "palm"
     for tip in TIPS:
         assert urdf.joint_map[f"{tip}_fixed"].type == "fixed"
-    assert urdf.joint_map["thumb_base_fixed"].type == "fixed"  # a body without a hinge: a fixed joint
 
 
 def _assert_fk_matches(urdf: yourdfpy.URDF, model: mujoco.MjModel) -> None:

@@ -19,6 +19,10 @@ NUM_JOINTS = len(JOINT_NAMES)  # 15
 # Abduction (sideways) hinges of the four fingers: moved by the two knuckle servos differentially,
 # not part of THETA's 15-angle label, held at neutral by a 15-angle command.
 ABDUCTION_JOINT_NAMES: tuple[str, ...] = tuple(f"{finger}_abduction" for finger in FINGERS)
+# The thumb's knuckle pair moves its roll about its own long axis the same way (the DexHand URDF's `thumb_roll`).
+THUMB_ROLL_JOINT = "thumb_roll"
+# Every hinge a knuckle pair moves differentially, digit order: the thumb's roll, then the fingers' abduction.
+SIDEWAYS_JOINT_NAMES: tuple[str, ...] = (THUMB_ROLL_JOINT,) + ABDUCTION_JOINT_NAMES
 
 STRAIGHT_DEG = 180.0
 # The paper's gestures span a fist (90 deg interior) to an open palm (180 deg); the twin's hinges cover the same.

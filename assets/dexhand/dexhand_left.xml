@@ -27,6 +27,10 @@
         <!-- abduction: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
         <joint type="hinge" axis="-1 0 0" range="-0.349 0.349" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" solreflimit="0.004 1" />
       </default>
+      <default class="roll">
+        <!-- roll: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py -->
+        <joint type="hinge" axis="-1 0 0" range="-0.17455 0.17455" springref="0" stiffness="0.1" damping="0.01" armature="0.0002" solreflimit="0.004 1" />
+      </default>
       <default class="visual">
         <!-- visual geoms: drawn (group 2), massless, never collide -->
         <geom type="capsule" group="2" contype="0" conaffinity="0" density="0" material="printed_pla" />
@@ -50,22 +54,25 @@
       <geom name="palm" class="visual" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 0.02455 0.0365" />
       <geom name="palm_collision" class="collision" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 0.02455 0.0365" />
       <geom name="forearm" class="visual" type="cylinder" material="printed_pla_dark" fromto="0 0.02455 0 0 0.02455 -0.05" size="0.025" />
-      <!-- thumb: all three hinges about the reference's first thumb axis, so it curls across the palm -->
-      <body name="thumb_base" pos="0.027 0.0015 0.0127" quat="0.897598131 0.389529818 0.0190296411 0.205479897">
-        <geom class="visual" type="sphere" size="0.0102" />
-        <body name="thumb_proximal" pos="0 0 0">
-          <joint name="thumb_mcp" class="mcp" />
-          <geom class="visual" fromto="0 0 0 0 0 0.0602" size="0.0085" />
-          <geom class="collision" fromto="0 0 0 0 0 0.0602" size="0.0085" />
-          <body name="thumb_middle" pos="0 0 0.0602" quat="0.953716951 0 0 0.3007058">
-            <joint name="thumb_pip" class="pip" />
-            <geom class="visual" fromto="0 0 0 0 0 0.04" size="0.0085" />
-            <geom class="collision" fromto="0 0 0 0 0 0.04" size="0.0085" />
-            <body name="thumb_distal" pos="0 0 0.04">
-              <joint name="thumb_dip" class="dip" />
-              <geom class="visual" fromto="0 0 0 0 0 0.025" size="0.00782" />
-              <geom class="collision" fromto="0 0 0 0 0 0.025" size="0.00782" />
-              <site name="thumb_tip" pos="0 0 0.025" class="fingertip" />
+      <!-- thumb: the URDF's chain with its basal rotation thumb_yaw held at 0.654498 rad by the rotation servo (a fixed frame here) and thumb_roll resting mid-range; README step 6 -->
+      <geom class="visual" fromto="0.0269 0.0015 0.0127 0.0285677603 -0.00449072615 0.00387844822" size="0.0082" />
+      <body name="thumb_knuckle" pos="0.0285677603 -0.00449072615 0.00387844822">
+        <joint name="thumb_roll" class="roll" axis="0.809076985 -0.1791795 0.559719188" />
+        <geom class="visual" type="sphere" size="0.0082" />
+        <geom class="collision" size="0.0082" fromto="0 0 0 0.00889955601 -0.00196386479 0.00619699247" />
+        <body name="thumb_proximal" pos="0.0121872392 0.00512603455 0.0037141581">
+          <joint name="thumb_mcp" class="mcp" axis="-0.400936976 -0.864621871 0.30278468" />
+          <geom class="visual" fromto="-0.0032876832 -0.00708989934 0.00248283437 0.0460838143 -0.021737698 0.0336723716" size="0.0082" />
+          <geom class="collision" fromto="-0.0032876832 -0.00708989934 0.00248283437 0.0460838143 -0.021737698 0.0336723716" size="0.0082" />
+          <body name="thumb_middle" pos="0.0493714975 -0.0146477986 0.0311895373">
+            <joint name="thumb_pip" class="pip" axis="-0.400936976 -0.864621871 0.30278468" />
+            <geom class="visual" fromto="-0.00240562185 -0.00518773122 0.00181670808 0.030670125 -0.0131915835 0.0229267369" size="0.006" />
+            <geom class="collision" fromto="-0.00240562185 -0.00518773122 0.00181670808 0.030670125 -0.0131915835 0.0229267369" size="0.006" />
+            <body name="thumb_distal" pos="0.0330757469 -0.0080038523 0.0211100289">
+              <joint name="thumb_dip" class="dip" axis="-0.400936976 -0.864621871 0.30278468" />
+              <geom class="visual" fromto="-0.00240562185 -0.00518773122 0.00181670808 0.0174995136 -0.0100044861 0.0145208198" size="0.006" />
+              <geom class="collision" fromto="-0.00240562185 -0.00518773122 0.00181670808 0.0174995136 -0.0100044861 0.0145208198" size="0.006" />
+              <site name="thumb_tip" pos="0.022455149 -0.0112036782 0.0176836692" class="fingertip" />
             </body>
           </body>
         </body>
@@ -157,8 +164,9 @@
     </body>
   </worldbody>
   <contact>
-    <!-- a knuckle's capsule (and the thumb's base) sits in the palm, and a knuckle meets its proximal phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world) -->
-    <exclude body1="palm" body2="thumb_proximal" />
+    <!-- a knuckle's capsule sits in the palm, and a knuckle meets its proximal phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is welded to the world) -->
+    <exclude body1="palm" body2="thumb_knuckle" />
+    <exclude body1="thumb_knuckle" body2="thumb_proximal" />
     <exclude body1="palm" body2="index_knuckle" />
     <exclude body1="index_knuckle" body2="index_proximal" />
     <exclude body1="palm" body2="middle_knuckle" />
@@ -170,13 +178,16 @@
   </contact>
   <tendon>
     <!-- one fixed tendon per servo: length = sum(moment arm x joint flexion), metres of cable pulled -->
-    <fixed name="thumb_rotation">
+    <fixed name="thumb_knuckle_outward">
       <joint joint="thumb_mcp" coef="0.008" />
+      <joint joint="thumb_roll" coef="0.006" />
     </fixed>
-    <fixed name="thumb_flexor">
+    <fixed name="thumb_knuckle_inward">
+      <joint joint="thumb_mcp" coef="0.008" />
+      <joint joint="thumb_roll" coef="-0.006" />
+    </fixed>
+    <fixed name="thumb_tendon">
       <joint joint="thumb_pip" coef="0.006" />
-    </fixed>
-    <fixed name="thumb_tip_flexor">
       <joint joint="thumb_dip" coef="0.006" />
     </fixed>
     <fixed name="index_knuckle_radial">
@@ -230,9 +241,9 @@
   </tendon>
   <actuator>
     <!-- 15 servos, each named after the servo and pulling its own tendon; ctrl = cable pull in m -->
-    <position name="thumb_rotation" tendon="thumb_rotation" class="servo" />
-    <position name="thumb_flexor" tendon="thumb_flexor" class="servo" />
-    <position name="thumb_tip_flexor" tendon="thumb_tip_flexor" class="servo" />
+    <position name="thumb_knuckle_outward" tendon="thumb_knuckle_outward" class="servo" />
+    <position name="thumb_knuckle_inward" tendon="thumb_knuckle_inward" class="servo" />
+    <position name="thumb_tendon" tendon="thumb_tendon" class="servo" />
     <position name="index_knuckle_radial" tendon="index_knuckle_radial" class="servo" />
     <position name="index_knuckle_ulnar" tendon="index_knuckle_ulnar" class="servo" />
     <position name="index_tendon" tendon="index_tendon" class="servo" />

@@ -21,6 +21,8 @@
  *       EXTREMES <min0> <max0> <min1> <max1> ... <min14> <max14> T <sim_ms>
  *   us_i is the median width in microseconds of servo i's pulses that ended in those 100 ms, min_i / max_i the
  *   shortest and longest of them (0.0 if none), in SERVO_NAMES order; sim_ms is the simulated time of the lines.
+ *   A third line times the thumb rotation servo on THUMB_ROTATION_PIN, which the firmware holds still:
+ *       HELD <median> <min> <max> T <sim_ms>
  * - At exit it prints on stderr how many pulses it timed and how many left their servo's SERVO_LIMITS (with
  *   the worst excess in microseconds), and the firmware's servo_pulses_max_latency_ticks (servo_pulses.h).
  * - SIGTERM or SIGINT ends it cleanly (exit status 0). A crash of the simulated CPU exits with status 2.
@@ -82,7 +84,7 @@ struct pin_monitor {
 };
 
 static avr_t *avr;
-static struct pin_monitor monitors[NUM_SERVOS];
+static struct pin_monitor monitors[NUM_PULSES];  /* the 15 servos, then the held one */
 static FILE *pulses_file;
 static volatile sig_atomic_t stop_requested;
 static unsigned long long pulses_timed, pulses_outside;
@@ -145,27 +147,37 @@ static avr_cycle_count_t log_pulses(struct avr_t *a, avr_cycle_count_t when, voi
               m->count ? cycles_to_us(m->widths[m->count - 1]) : 0.0);
     }
     fprintf(pulses_file, " T %llu\n", sim_ms);
+    struct pin_monitor *held = &monitors[NUM_SERVOS];
+    if (held->count > 0) qsort(held->widths, held->count, sizeof held->widths[0], compare_cycles);
+    fprintf(pulses_file, "HELD %.1f %.3f %.3f T %llu\n", held->count ? cycles_to_us(held->widths[held->count / 2]) : 0.0,
+            held->count ? cycles_to_us(held->widths[0]) : 0.0,
+            held->count ? cycles_to_us(held->widths[held->count - 1]) : 0.0, sim_ms);
     fflush(pulses_file);
   }
-  for (int i = 0; i < NUM_SERVOS; i++) monitors[i].count = 0;
+  for (int i = 0; i < NUM_PULSES; i++) monitors[i].count = 0;
   return when + avr_usec_to_cycles(a, LOG_PERIOD_US);
 }
 
 static int watch_servo_pins(void) {
-  for (int i = 0; i < NUM_SERVOS; i++) {
-    if (SERVO_PINS[i] >= MEGA_PIN_COUNT) {
-      fprintf(stderr, "theta_sim_host: servo %d: pin %d is not a Mega digital pin\n", i, SERVO_PINS[i]);
+  for (int i = 0; i < NUM_PULSES; i++) {
+    const int pin = i < NUM_SERVOS ? SERVO_PINS[i] : THUMB_ROTATION_PIN;
+    if (pin >= (int)MEGA_PIN_COUNT) {
+      fprintf(stderr, "theta_sim_host: servo %d: pin %d is not a Mega digital pin\n", i, pin);
       return -1;
     }
-    char port = mega_pins[SERVO_PINS[i]].port;
-    uint8_t bit = mega_pins[SERVO_PINS[i]].bit;
+    char port = mega_pins[pin].port;
+    uint8_t bit = mega_pins[pin].bit;
     avr_irq_t *irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(port), bit);
     if (!irq) {
       fprintf(stderr, "theta_sim_host: no IRQ for port %c pin %d\n", port, bit);
       return -1;
     }
-    monitors[i].limit_min_us = target_to_us(SERVO_LIMITS[i].min_tenths);
-    monitors[i].limit_max_us = target_to_us(SERVO_LIMITS[i].max_tenths);
+    const uint16_t min_tenths = i < NUM_SERVOS ? SERVO_LIMITS[i].min_tenths : THUMB_ROTATION_HOLD_TENTHS;
+    const uint16_t max_tenths = i < NUM_SERVOS ? SERVO_LIMITS[i].max_tenths : THUMB_ROTATION_HOLD_TENTHS;
+    /* The held pulse has no span: the firmware makes it the middle of its one-angle limits, within an edge's
+       error, so it is checked against 1 us either side. */
+    monitors[i].limit_min_us = target_to_us(min_tenths) - (i < NUM_SERVOS ? 0.0 : 1.0);
+    monitors[i].limit_max_us = target_to_us(max_tenths) + (i < NUM_SERVOS ? 0.0 : 1.0);
     avr_irq_register_notify(irq, on_pin, (void *)(intptr_t)i);
   }
   return 0;

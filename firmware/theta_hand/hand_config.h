@@ -13,6 +13,11 @@
 
 #define SERIAL_BAUD 115200
 #define NUM_SERVOS 15
+// The pulse chain drives one more: the thumb's basal rotation servo, which THETA does not command. It holds
+// THUMB_ROTATION_HOLD_TENTHS (generated below from the calibration entry) from power-up on, through the watchdog's
+// safe pose too: it pulls no cable, and the thumb keeps the place the twin assumes (assets/dexhand/README.md, step 6).
+#define NUM_PULSES (NUM_SERVOS + 1)
+#define THUMB_ROTATION_PIN 24  // the stock sketch's TRN (Hand_12b.ino at e88ebd7, setup(), line 181)
 
 // Servo pulse: horn angle 0..180 deg -> 700..2300 us (Emax ES3352-class micro servos, shared/REFERENCE.md
 // section 2), one pulse per servo every 20 ms (50 Hz), or as often as the 15 pulses one after another allow.
@@ -27,15 +32,15 @@
 // lines 162-181 (the stock name and line in the comment). Two assumptions, to check on a built hand:
 // - "Outward" knuckle servos abduct the finger away from the middle finger (radial for the index and, by choice,
 //   the middle; ulnar for ring and little). If a finger yaws the wrong way, swap its two knuckle pins here.
-// - The stock thumb has a knuckle pair (TO 47, TI 45) mixed like a finger's; THETA's thumb flexor takes TO 47 and
-//   pin 45 stays unused (its servo receives no pulses and holds where it is).
+// - The thumb's knuckle pair (TO 47, TI 45) flexes and rolls it as the stock sketch mixes them; which of the two
+//   rolls the thumb which way is a choice, as for the fingers: if it rolls the wrong way, swap the two pins.
 // The stock sketch marks FI, RO, RI, RT, LI and LT as inverted (mounted mirror-wise, lines 37-52): give those
 // servos `"inverted": true` in the hand's calibration entry (theta_sim/data/calibration.json).
 // firmware/sim/theta_sim_host.c reads this same table (it includes this file).
 static const uint8_t SERVO_PINS[NUM_SERVOS] = {
-    24,  //  0 thumb_rotation        TR  (TRN, line 181)
-    47,  //  1 thumb_flexor          TO  (TON, line 178)
-    46,  //  2 thumb_tip_flexor      TT  (TTN, line 180)
+    47,  //  0 thumb_knuckle_outward TO  (TON, line 178)
+    45,  //  1 thumb_knuckle_inward  TI  (TII, line 179)
+    46,  //  2 thumb_tendon          TT  (TTN, line 180)
     50,  //  3 index_knuckle_radial  FO  (FON, line 162)
     51,  //  4 index_knuckle_ulnar   FI  (FII, line 163)
     48,  //  5 index_tendon          FT  (FTN, line 164)
@@ -61,9 +66,9 @@ typedef struct ServoLimits {
 // table from theta_sim/data/calibration.json (min_deg / max_deg x 10). The safe angle is the end of travel
 // away from pulling (min_deg; max_deg for an inverted servo), as Hand.slack() sends.
 static const ServoLimits SERVO_LIMITS[NUM_SERVOS] = {
-    {100, 950, 100},   //  0 thumb_rotation
-    {100, 770, 100},   //  1 thumb_flexor
-    {100, 770, 100},   //  2 thumb_tip_flexor
+    {100, 1010, 100},  //  0 thumb_knuckle_outward
+    {100, 1010, 100},  //  1 thumb_knuckle_inward
+    {100, 1310, 100},  //  2 thumb_tendon
     {100, 1070, 100},  //  3 index_knuckle_radial
     {100, 1070, 100},  //  4 index_knuckle_ulnar
     {100, 1310, 100},  //  5 index_tendon
@@ -77,6 +82,8 @@ static const ServoLimits SERVO_LIMITS[NUM_SERVOS] = {
     {100, 1070, 100},  // 13 pinky_knuckle_ulnar
     {100, 1310, 100},  // 14 pinky_tendon
 };
+// The thumb's rotation servo, not one of the 15, holds this angle (thumb_rotation_hold_deg x 10).
+#define THUMB_ROTATION_HOLD_TENTHS 1200
 // END GENERATED LIMITS
 
 #endif  // THETA_HAND_CONFIG_H

@@ -30,7 +30,7 @@ const uint16_t PULSE_GUARD_TICKS = 2 * TICKS_PER_US;
 
 // Ticks are compared as signed 16-bit differences: the longest wait, the rest after the shortest pulses, must stay
 // under 32768 ticks less the lead.
-static_assert(FRAME_TICKS - NUM_SERVOS * (uint32_t)PULSE_MIN_TICKS < 32768u - REARM_TICKS,
+static_assert(FRAME_TICKS - NUM_PULSES * (uint32_t)PULSE_MIN_TICKS < 32768u - REARM_TICKS,
               "the rest between frames is too long for 16-bit tick differences");
 
 struct Pin {
@@ -42,13 +42,13 @@ struct Pin {
 struct Chain {
   int8_t current;      // servo whose pulse is high, -1 in the rest between frames
   uint16_t next_edge;  // tick of the next edge
-  uint32_t used;       // ticks of the frame spent on pulses so far (15 pulses can exceed 16 bits of ticks)
+  uint32_t used;       // ticks of the frame spent on pulses so far (16 pulses can exceed 16 bits of ticks)
   Pin lower, raise;    // the pins the next edge lowers and raises (mask 0: none)
 };
 
-Pin pins[NUM_SERVOS];
-uint16_t guard_min[NUM_SERVOS], guard_max[NUM_SERVOS];  // pulse ticks allowed, from the limits
-volatile uint16_t pulse_ticks[NUM_SERVOS];
+Pin pins[NUM_PULSES];
+uint16_t guard_min[NUM_PULSES], guard_max[NUM_PULSES];  // pulse ticks allowed, from the limits
+volatile uint16_t pulse_ticks[NUM_PULSES];
 Chain chain;
 
 // target (tenths of a degree) -> pulse ticks, rounded down or up.
@@ -68,8 +68,8 @@ uint16_t ticks_for(uint8_t servo, uint16_t target_tenths) {
   return ticks;
 }
 
-void set_guards(const ServoLimits limits[NUM_SERVOS]) {
-  for (uint8_t i = 0; i < NUM_SERVOS; i++) {
+void set_guards(const ServoLimits limits[NUM_PULSES]) {
+  for (uint8_t i = 0; i < NUM_PULSES; i++) {
     // A table out of order or beyond 180 deg (theta-sim firmware-limits never writes one) is read conservatively.
     const uint16_t max_tenths = limits[i].max_tenths < ANGLE_MAX_TENTHS ? limits[i].max_tenths : ANGLE_MAX_TENTHS;
     const uint16_t min_tenths = limits[i].min_tenths < max_tenths ? limits[i].min_tenths : max_tenths;
@@ -97,12 +97,12 @@ inline void write_pins(const Pin& lower, const Pin& raise) {
 // from the previous edge, not from when the interrupt ran, so latency never moves one.
 void advance(Chain& c) {
   c.current++;
-  if (c.current < (int8_t)NUM_SERVOS) {
+  if (c.current < (int8_t)NUM_PULSES) {
     const uint16_t ticks = pulse_ticks[c.current] + RAISE_DELAY_TICKS;
     c.next_edge += ticks;
     c.used += ticks;
     c.lower = pins[c.current];
-    if (c.current + 1 < (int8_t)NUM_SERVOS) {
+    if (c.current + 1 < (int8_t)NUM_PULSES) {
       c.raise = pins[c.current + 1];
     } else {
       c.raise.mask = 0;
@@ -140,19 +140,19 @@ ISR(TIMER1_COMPA_vect) {
   }
 }
 
-void servo_pulses_set(const uint16_t targets_tenths[NUM_SERVOS]) {
-  uint16_t ticks[NUM_SERVOS];
-  for (uint8_t i = 0; i < NUM_SERVOS; i++) ticks[i] = ticks_for(i, targets_tenths[i]);
+void servo_pulses_set(const uint16_t targets_tenths[NUM_PULSES]) {
+  uint16_t ticks[NUM_PULSES];
+  for (uint8_t i = 0; i < NUM_PULSES; i++) ticks[i] = ticks_for(i, targets_tenths[i]);
   // One servo at a time: a 16-bit store must not be torn by the interrupt, but holding interrupts off for the
   // whole copy (about 19 us) would delay the edges' interrupt by as much.
-  for (uint8_t i = 0; i < NUM_SERVOS; i++) {
+  for (uint8_t i = 0; i < NUM_PULSES; i++) {
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { pulse_ticks[i] = ticks[i]; }
   }
 }
 
-void servo_pulses_begin(const uint8_t servo_pins[NUM_SERVOS], const ServoLimits limits[NUM_SERVOS],
-                        const uint16_t targets_tenths[NUM_SERVOS]) {
-  for (uint8_t i = 0; i < NUM_SERVOS; i++) {
+void servo_pulses_begin(const uint8_t servo_pins[NUM_PULSES], const ServoLimits limits[NUM_PULSES],
+                        const uint16_t targets_tenths[NUM_PULSES]) {
+  for (uint8_t i = 0; i < NUM_PULSES; i++) {
     digitalWrite(servo_pins[i], LOW);
     pinMode(servo_pins[i], OUTPUT);
     pins[i].port = portOutputRegister(digitalPinToPort(servo_pins[i]));

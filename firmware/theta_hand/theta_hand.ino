@@ -5,6 +5,7 @@
 //   the servos now hold. Frames with a bad CRC, version, type or length move nothing.
 // - COMMAND targets are clamped to each servo's limits (hand_config.h); status CLAMPED says one or more were.
 // - At start-up the hand holds its safe pose and sends an unsolicited BOOT ACK (sequence number 0).
+// - The thumb's rotation servo, not one of the 15, holds THUMB_ROTATION_HOLD_TENTHS throughout (hand_config.h).
 // - No valid frame for WATCHDOG_MS moves every servo to its safe angle and sends one unsolicited WATCHDOG ACK.
 //   The hand never moves on its own otherwise.
 //
@@ -15,7 +16,10 @@
 #include "theta_protocol.h"
 
 static theta::Parser parser;
-static uint16_t applied[NUM_SERVOS];   // targets the servos hold now, tenths of a degree
+// Targets the servos hold now, tenths of a degree: the 15, then the thumb rotation's, which never changes.
+static uint16_t applied[NUM_PULSES];
+static uint8_t pulse_pins[NUM_PULSES];
+static ServoLimits pulse_limits[NUM_PULSES];
 static uint8_t last_seq = 0;           // sequence number of the last valid frame (the WATCHDOG ACK's)
 static uint32_t last_valid_ms = 0;     // millis() at the last valid frame
 static bool watchdog_armed = false;    // a valid frame arrived since start-up or the last watchdog trip
@@ -73,8 +77,15 @@ static void check_watchdog() {
 }
 
 void setup() {
-  for (uint8_t i = 0; i < NUM_SERVOS; i++) applied[i] = SERVO_LIMITS[i].safe_tenths;
-  servo_pulses_begin(SERVO_PINS, SERVO_LIMITS, applied);
+  for (uint8_t i = 0; i < NUM_SERVOS; i++) {
+    pulse_pins[i] = SERVO_PINS[i];
+    pulse_limits[i] = SERVO_LIMITS[i];
+    applied[i] = SERVO_LIMITS[i].safe_tenths;
+  }
+  pulse_pins[NUM_SERVOS] = THUMB_ROTATION_PIN;
+  pulse_limits[NUM_SERVOS] = {THUMB_ROTATION_HOLD_TENTHS, THUMB_ROTATION_HOLD_TENTHS, THUMB_ROTATION_HOLD_TENTHS};
+  applied[NUM_SERVOS] = THUMB_ROTATION_HOLD_TENTHS;
+  servo_pulses_begin(pulse_pins, pulse_limits, applied);
   Serial.begin(SERIAL_BAUD);
   send_ack(0, theta::STATUS_BOOT);
 }

@@ -2,7 +2,8 @@
 
 Every servo has ``min_deg`` / ``max_deg`` (the horn travel it may use, 0..180), ``offset_deg`` (the horn angle at
 which its cable is just taut with the joints straight) and ``inverted`` (a mirrored servo pulls by turning down).
-A horn angle outside [min_deg, max_deg] is never sent to any backend.
+A horn angle outside [min_deg, max_deg] is never sent to any backend. Per device, ``thumb_rotation_hold_deg`` is
+the angle the firmware holds the thumb's rotation servo at (not one of the 15).
 """
 
 from __future__ import annotations
@@ -53,12 +54,24 @@ class ServoCalibration:
         return -1.0 if self.inverted else 1.0
 
 
+# The thumb's basal rotation servo is not one of the 15: it holds one horn angle, the one that turns the thumb to
+# THUMB_ROTATION_RAD (theta_sim/twin/dimensions.py). 120 deg is what the stock sketch writes to it in its rest pose
+# (TRN 120, docs/stock-firmware.md); measure your hand's.
+DEFAULT_THUMB_ROTATION_HOLD_DEG = 120.0
+
+
 @dataclass(frozen=True)
 class Calibration:
     device_id: str
     servos: dict[str, ServoCalibration]
+    thumb_rotation_hold_deg: float = DEFAULT_THUMB_ROTATION_HOLD_DEG
 
     def __post_init__(self) -> None:
+        hold = self.thumb_rotation_hold_deg
+        lo, hi = SERVO_TRAVEL_DEG
+        if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not _finite(hold) or not lo <= hold <= hi:
+            raise CalibrationError(f"calibration {self.device_id!r}: thumb_rotation_hold_deg must be a number in "
+                                   f"{lo:g}..{hi:g}, got {hold!r}")
         missing = [name for name in SERVO_NAMES if name not in self.servos]
         unknown = [name for name in self.servos if name not in SERVO_NAMES]
         if missing or unknown:
@@ -102,7 +115,9 @@ def load_calibration(device_id: str = DEFAULT_DEVICE_ID, path: str | Path | None
     if device_id not in devices:
         raise CalibrationError(f"calibration file {path} has no device {device_id!r}; "
                                f"available: {', '.join(sorted(devices))}")
-    servos = devices[device_id].get("servos") if isinstance(devices[device_id], dict) else None
+    entry = devices[device_id] if isinstance(devices[device_id], dict) else {}
+    servos = entry.get("servos")
     if not isinstance(servos, dict):
         raise CalibrationError(f"calibration {device_id!r} in {path}: expected an object with \"servos\"")
-    return Calibration(device_id, {name: _servo_from_json(device_id, name, e) for name, e in servos.items()})
+    hold = entry.get("thumb_rotation_hold_deg", DEFAULT_THUMB_ROTATION_HOLD_DEG)
+    return Calibration(device_id, {name: _servo_from_json(device_id, name, e) for name, e in servos.items()}, hold)

@@ -36,7 +36,10 @@ def limits_block(calibration: Calibration, source: Path | None = None) -> str:
         safe = servo.max_deg if servo.inverted else servo.min_deg
         entry = f"{{{_tenths(servo.min_deg)}, {_tenths(servo.max_deg)}, {_tenths(safe)}}},"
         lines.append(f"    {entry:<19}// {index:2d} {name}")
-    lines += ["};", END]
+    lines += ["};",
+              "// The thumb's rotation servo, not one of the 15, holds this angle (thumb_rotation_hold_deg x 10).",
+              f"#define THUMB_ROTATION_HOLD_TENTHS {_tenths(calibration.thumb_rotation_hold_deg)}",
+              END]
     return "\n".join(lines) + "\n"
 
 

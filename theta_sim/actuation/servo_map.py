@@ -8,9 +8,10 @@ hold the joints at the pose of least spring energy that the cables allow:
 
 A 15-angle command asks for more than the 15 servos can set independently where one cable bends PIP and DIP
 together, so the command is mapped by least squares onto what the hand can reach, ``L = pinv(P) q_cmd`` (inverse).
-For the four fingers, with equal PIP/DIP moment arms and springs, that bends both to the mean of the two commanded
-flexions: the *coupling error* is ``|pip - dip| / 2`` on each (see ``coupling_error_deg``). For every command whose
-PIP equals its DIP the round trip angles -> servos -> angles is exact. Abduction is held at neutral.
+For every digit, the thumb included, with equal PIP/DIP moment arms and springs, that bends both to the mean of the
+two commanded flexions: the *coupling error* is ``|pip - dip| / 2`` on each (see ``coupling_error_deg``). For every
+command whose PIP equals its DIP the round trip angles -> servos -> angles is exact. The sideways hinges (finger
+abduction, the thumb's roll) are held at neutral.
 """
 
 from __future__ import annotations
@@ -20,22 +21,21 @@ import numpy as np
 from theta_sim.actuation.calibration import Calibration
 from theta_sim.actuation.statics import SpringStatics
 from theta_sim.joints import (
-    ABDUCTION_JOINT_NAMES,
     JOINT_NAMES,
+    SIDEWAYS_JOINT_NAMES,
     flexion_rad_to_interior_deg,
     interior_deg_to_flexion_rad,
 )
 from theta_sim.twin.dimensions import (
-    ABDUCTION_RANGE,
-    FLEXION_RANGE,
     JOINT_PHYSICS,
     SERVO_HORN_RADIUS,
     SERVO_NAMES,
     SERVOS,
     joint_class,
+    joint_range,
 )
 
-MODEL_JOINTS: tuple[str, ...] = JOINT_NAMES + ABDUCTION_JOINT_NAMES  # every hinge the cables act on
+MODEL_JOINTS: tuple[str, ...] = JOINT_NAMES + SIDEWAYS_JOINT_NAMES  # every hinge the cables act on
 
 
 def moment_arm_matrix() -> np.ndarray:
@@ -59,7 +59,7 @@ def equilibrium_matrix() -> np.ndarray:
 
 def joint_limits() -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper flexion limits (rad), MODEL_JOINTS order, as in the MJCF."""
-    ranges = [ABDUCTION_RANGE if joint in ABDUCTION_JOINT_NAMES else FLEXION_RANGE for joint in MODEL_JOINTS]
+    ranges = [joint_range(joint) for joint in MODEL_JOINTS]
     return np.array([r[0] for r in ranges]), np.array([r[1] for r in ranges])
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from theta_sim.actuation.calibration import Calibration
 from theta_sim.actuation.hand import Hand
 from theta_sim.errors import CommandError
-from theta_sim.joints import ABDUCTION_JOINT_NAMES, JOINT_NAMES, flexion_rad_to_interior_deg
+from theta_sim.joints import JOINT_NAMES, SIDEWAYS_JOINT_NAMES, flexion_rad_to_interior_deg
 from theta_sim.twin.dimensions import SERVO_NAMES
 from theta_sim.twin.model import SCENE_XML, import_mujoco, load_model
 
@@ -42,8 +42,8 @@ class SimHand(Hand):
         self.data = mujoco.MjData(self.model)
         self._actuators = np.array([self.model.actuator(name).id for name in SERVO_NAMES])
         self._qpos = np.array([self.model.jnt_qposadr[self.model.joint(name).id] for name in JOINT_NAMES])
-        self._abduction_qpos = np.array(
-            [self.model.jnt_qposadr[self.model.joint(name).id] for name in ABDUCTION_JOINT_NAMES])
+        self._sideways_qpos = np.array(
+            [self.model.jnt_qposadr[self.model.joint(name).id] for name in SIDEWAYS_JOINT_NAMES])
         mujoco.mj_forward(self.model, self.data)
 
     def _disconnect(self) -> None:
@@ -76,10 +76,11 @@ class SimHand(Hand):
         self._require_connected()
         return flexion_rad_to_interior_deg(self.data.qpos[self._qpos])
 
-    def read_abduction_deg(self) -> np.ndarray:
-        """Sideways angles of the four fingers (deg, + towards the pinky), ABDUCTION_JOINT_NAMES order."""
+    def read_sideways_deg(self) -> np.ndarray:
+        """Angles (deg) of the hinges the knuckle pairs move differentially, SIDEWAYS_JOINT_NAMES order: the thumb's
+        roll from its mid-range rest, then the fingers' abduction (+ towards the pinky)."""
         self._require_connected()
-        return np.rad2deg(self.data.qpos[self._abduction_qpos])
+        return np.rad2deg(self.data.qpos[self._sideways_qpos])
 
     @property
     def time(self) -> float:

@@ -224,7 +224,9 @@ class ShardRenderer:
             write_atomic(self.out / mask_paths[view_index], encode_png(mask.astype(np.uint8) * 255), tmp)
         row = LabelRow(sample.sample_id, sample.gesture_id, sample.gesture_name, tuple(reached), view_paths,
                        mask_paths)
-        record = {"sample_id": sample.sample_id, "command": [round(a, 3) for a in sample.command],
+        # The command at full precision: where the thumb comes to rest on a finger, a thousandth of a degree more or
+        # less can settle it a little elsewhere, and a replay of the record must find the same pose.
+        record = {"sample_id": sample.sample_id, "command": [float(a) for a in sample.command],
                   "labels": [round(float(a), 3) for a in reached], "appearance": appearance, **posed.record}
         return row, record, keypoint_row
 

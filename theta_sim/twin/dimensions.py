@@ -78,29 +78,78 @@ assert tuple(FINGER_DIMS) == FINGERS
 
 @dataclass(frozen=True)
 class ThumbDims:
-    base: tuple[float, float, float]  # thumb_mcp hinge position in the palm frame, m
-    flexion_axis: tuple[float, float, float]  # axis of all three thumb hinges, palm frame (unit)
-    pointing: tuple[float, float, float]  # rough direction of the straight thumb; made orthogonal to the axis
-    proximal: float  # thumb_mcp -> thumb_pip, m
-    middle: float  # thumb_pip -> thumb_dip, m
-    distal: float  # thumb_dip -> tip, m
-    radius: float
-    pip_twist_deg: float  # PIP/DIP hinges turned about the thumb's long axis from the first axis
+    """The thumb as the URDF builds it, at the URDF's zero pose (palm frame, m).
+
+    First the basal rotation `thumb_yaw`, which swings the thumb out of the palm plane towards the fingers
+    (opposition); THETA's 15 servos leave it out, and its servo holds it at ``THUMB_ROTATION_RAD``. After it the
+    thumb is a chain like a finger's: `thumb_roll` (a turn about the thumb's own long axis) is its sideways hinge,
+    moved differentially by the knuckle pair as a finger's abduction is, then `thumb_pitch` (MCP), `thumb_knuckle`
+    (PIP) and `thumb_tip` (DIP) about one flexion axis.
+    """
+    rotation_pos: tuple[float, float, float]  # `thumb_yaw` origin
+    rotation_axis: tuple[float, float, float]  # `thumb_yaw` axis: + swings the tip out of the palm plane
+    rotation_range: tuple[float, float]  # `thumb_yaw` limits, rad
+    roll_range: tuple[float, float]  # `thumb_roll` limits, rad
+    chain: FingerDims  # abduction_pos/axis: `thumb_roll`; then `thumb_pitch`, `thumb_knuckle`, `thumb_tip`
 
 
-# Base and first axis: REFERENCE section 2 ("thumb base near (0.027, -0.0015, 0.0127), first axis about
-# (0.354, 0.612, -0.707)"); proximal 60.2 and middle 40.0 mm from the URDF; distal from the 20-25 mm fingertip range.
-# Pointing: out past the index and up, so flexion about the axis swings the tip across the palm (step 4 of the README).
+# URDF_SOURCE, joints thumb_yaw, thumb_roll, thumb_pitch, thumb_knuckle, thumb_tip (0.1 mm, 4 decimals); widths from
+# the meshes thumb_plp_1, thumb_mlp_1, thumb_tip_1 (each spans 0 to -width along the flexion axis, as a finger's);
+# tip length: thumb_tip origin -> the farthest point of thumb_tip_1 along the middle phalanx.
 THUMB_DIMS = ThumbDims(
-    base=(0.027, -0.0015, 0.0127),
-    flexion_axis=(0.354, 0.612, -0.707),
-    pointing=(0.20, 0.70, 0.68),
-    proximal=0.0602,
-    middle=0.0400,
-    distal=0.025,
-    radius=0.0085,
-    pip_twist_deg=-35.0,
+    rotation_pos=(0.0269, -0.0015, 0.0127),
+    rotation_axis=(0.3536, 0.6124, -0.7071),
+    rotation_range=(0.0, 0.8727),
+    roll_range=(0.0, 0.3491),
+    chain=FingerDims("thumb", (0.0297, 0.0034, 0.0035), (-0.3561, -0.6109, -0.7071),
+                     (0.0407, 0.0060, 0.0113), (0.0615, 0.0463, 0.0509), (0.0763, 0.0718, 0.0780),
+                     (0.8650, -0.5018, -0.0021), (0.0164, 0.0120, 0.0120), 0.0301),
 )
+
+# The angle the rotation servo holds (`thumb_yaw`, rad): turned this far out of the palm plane, the thumb can meet
+# the index and middle fingertips and the pair of them, more of the pinch gestures than at any other single angle
+# (README step 6; scripts/fit_thumb_rotation.py measures it). On a hand, the firmware holds the servo at the
+# calibration entry's thumb_rotation_hold_deg, which must be set to give this angle.
+THUMB_ROTATION_RAD = math.radians(37.5)
+# `thumb_roll` rests in the middle of the URDF's range, so the knuckle pair rolls the thumb either way from there,
+# as a finger's pair abducts it either way from straight (the stock sketch's thumb yaw byte centres at 45 in 30-60).
+THUMB_ROLL_CENTRE_RAD = sum(THUMB_DIMS.roll_range) / 2
+THUMB_ROLL_RANGE = (-THUMB_ROLL_CENTRE_RAD, THUMB_ROLL_CENTRE_RAD)  # rad, about that rest
+
+
+def _turned(point, on_line, axis, angle: float) -> tuple[float, float, float]:
+    """``point`` turned by ``angle`` rad about the line through ``on_line`` along ``axis`` (Rodrigues)."""
+    import numpy as np
+
+    k = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    v = np.asarray(point, dtype=float) - np.asarray(on_line, dtype=float)
+    turned = v * math.cos(angle) + np.cross(k, v) * math.sin(angle) + k * k.dot(v) * (1 - math.cos(angle))
+    return tuple(float(x) for x in turned + np.asarray(on_line, dtype=float))
+
+
+def _turned_axis(axis, about, angle: float) -> tuple[float, float, float]:
+    return _turned(axis, (0.0, 0.0, 0.0), about, angle)
+
+
+def thumb_chain_at_rest() -> FingerDims:
+    """The thumb's chain (palm frame) with `thumb_yaw` at THUMB_ROTATION_RAD and `thumb_roll` at its centre: where
+    the twin's thumb hinges sit with every joint at zero."""
+    thumb, chain = THUMB_DIMS, THUMB_DIMS.chain
+
+    def posed(point, with_roll=True):
+        if with_roll:
+            point = _turned(point, chain.abduction_pos, chain.abduction_axis, THUMB_ROLL_CENTRE_RAD)
+        return _turned(point, thumb.rotation_pos, thumb.rotation_axis, THUMB_ROTATION_RAD)
+
+    def posed_axis(axis, with_roll=True):
+        if with_roll:
+            axis = _turned_axis(axis, chain.abduction_axis, THUMB_ROLL_CENTRE_RAD)
+        return _turned_axis(axis, thumb.rotation_axis, THUMB_ROTATION_RAD)
+
+    return FingerDims(chain.name, posed(chain.abduction_pos, False), posed_axis(chain.abduction_axis, False),
+                      posed(chain.mcp_pos), posed(chain.pip_pos), posed(chain.dip_pos), posed_axis(chain.flexion_axis),
+                      chain.widths, chain.tip_length)
+
 
 # Palm: a box over the four bulk meshes' extents (URDF_SOURCE: x -15.0..20.5 mm, the middle bulk's thumb mount
 # left out; y -69.9..20.8 mm), from the wrist up to 73 mm, clear of the proximal phalanges (the pinky's, lowest,
@@ -114,8 +163,20 @@ WRIST_HEIGHT = 0.05  # m: the palm frame origin (upper wrist) above the floor in
 PRINTED_DENSITY = 600.0  # kg/m^3
 
 # ---- Joints: springs, damping, limits ---------------------------------------------------------------------------
+# The URDF allows less flexion (0.785 rad at every finger joint and the thumb's outer two, 1.047 at `thumb_pitch`);
+# the twin keeps the paper's full right angle so a fist (90 deg interior) is reachable (README step 7).
 FLEXION_RANGE = (0.0, math.pi / 2)  # rad: straight to a right angle, the span of the paper's gestures (90..180 deg)
 ABDUCTION_RANGE = (-0.349, 0.349)  # rad: the URDF's {finger}_yaw limits (REFERENCE section 2)
+
+
+# The twin's limits (rad) of each class of hinge: flexion, finger abduction, the thumb's roll.
+JOINT_RANGES: dict[str, tuple[float, float]] = {"mcp": FLEXION_RANGE, "pip": FLEXION_RANGE, "dip": FLEXION_RANGE,
+                                                "abduction": ABDUCTION_RANGE, "roll": THUMB_ROLL_RANGE}
+
+
+def joint_range(joint_name: str) -> tuple[float, float]:
+    """'index_abduction' -> ABDUCTION_RANGE: the limits (rad) of any hinge the cables act on."""
+    return JOINT_RANGES[joint_class(joint_name)]
 
 
 # Joint limits and contacts between the hand's own parts as stiff as a 2 ms step allows: a constraint time constant
@@ -145,6 +206,7 @@ JOINT_PHYSICS: dict[str, JointPhysics] = {
     "pip": JointPhysics(stiffness=0.06, damping=0.006, armature=1e-4),
     "dip": JointPhysics(stiffness=0.06, damping=0.006, armature=1e-4),
     "abduction": JointPhysics(stiffness=0.10, damping=0.010, armature=2e-4),
+    "roll": JointPhysics(stiffness=0.10, damping=0.010, armature=2e-4),  # the thumb's sideways hinge, as abduction
 }
 
 # ---- Tendons and servos -----------------------------------------------------------------------------------------
@@ -192,12 +254,13 @@ def _finger_servos(finger: str) -> tuple[ServoSpec, ...]:
     )
 
 
-# The thumb has one cable per hinge, each routed through the axes of the hinges it passes (zero moment arm there),
-# so its three servos set its three joints independently (README step 6).
+# The thumb is built like a finger (README step 6): a knuckle pair flexes its MCP (`thumb_pitch`) together and rolls
+# it (`thumb_roll`) differentially, and one tendon bends PIP and DIP together. The pair takes the stock sketch's
+# names, TO and TI ("thumb outward / inward"); which way each rolls the thumb is a choice, as for the fingers'.
 THUMB_SERVOS: tuple[ServoSpec, ...] = (
-    ServoSpec("thumb_rotation", "thumb", (("thumb_mcp", MCP_MOMENT_ARM),)),
-    ServoSpec("thumb_flexor", "thumb", (("thumb_pip", PIP_MOMENT_ARM),)),
-    ServoSpec("thumb_tip_flexor", "thumb", (("thumb_dip", DIP_MOMENT_ARM),)),
+    ServoSpec("thumb_knuckle_outward", "thumb", (("thumb_mcp", MCP_MOMENT_ARM), ("thumb_roll", ABDUCTION_MOMENT_ARM))),
+    ServoSpec("thumb_knuckle_inward", "thumb", (("thumb_mcp", MCP_MOMENT_ARM), ("thumb_roll", -ABDUCTION_MOMENT_ARM))),
+    ServoSpec("thumb_tendon", "thumb", (("thumb_pip", PIP_MOMENT_ARM), ("thumb_dip", DIP_MOMENT_ARM))),
 )
 
 SERVOS: tuple[ServoSpec, ...] = THUMB_SERVOS + tuple(s for finger in FINGERS for s in _finger_servos(finger))

@@ -6,14 +6,13 @@ Menagerie model. Run ``theta-sim build-model`` after editing :mod:`theta_sim.twi
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from theta_sim.files import write_atomic
-from theta_sim.joints import FINGERS, LEVELS
+from theta_sim.joints import DIGITS, FINGERS, LEVELS
 from theta_sim.twin import dimensions as dims
 from theta_sim.twin.cameras import CAMERAS, HEADLIGHT_AMBIENT, HEADLIGHT_DIFFUSE, SCENE_LIGHTS, camera_pose
 
@@ -35,16 +34,6 @@ def _comment(parent: ET.Element, text: str) -> None:
     parent.append(ET.Comment(f" {text} "))
 
 
-def thumb_frame() -> np.ndarray:
-    """Rotation (columns x, y, z in the palm frame) of the thumb: y = hinge axis, z = along the straight thumb."""
-    axis = np.asarray(dims.THUMB_DIMS.flexion_axis, dtype=float)
-    axis /= np.linalg.norm(axis)
-    pointing = np.asarray(dims.THUMB_DIMS.pointing, dtype=float)
-    pointing -= pointing.dot(axis) * axis
-    pointing /= np.linalg.norm(pointing)
-    return np.column_stack([np.cross(axis, pointing), axis, pointing])
-
-
 def mat_to_quat(mat: np.ndarray) -> np.ndarray:
     import mujoco
 
@@ -53,39 +42,14 @@ def mat_to_quat(mat: np.ndarray) -> np.ndarray:
     return quat
 
 
-def _phalanx(body: ET.Element, length: float, radius: float) -> None:
-    _sub(body, "geom", class_="visual", fromto=(0, 0, 0, 0, 0, length), size=radius)
-    _sub(body, "geom", class_="collision", fromto=(0, 0, 0, 0, 0, length), size=radius)
-
-
-def _digit_chain(parent: ET.Element, digit: str, lengths: tuple[float, float, float], radius: float,
-                 pip_twist_deg: float = 0.0) -> None:
-    """MCP, PIP and DIP hinges about local y, each segment along local z, and a fingertip site.
-
-    ``pip_twist_deg`` turns the PIP and DIP hinges about the segment's long axis (the thumb curls across the palm).
-    """
-    body = parent
-    pos = 0.0
-    for level, length in zip(LEVELS, lengths):
-        segment = {"mcp": "proximal", "pip": "middle", "dip": "distal"}[level]
-        twist = pip_twist_deg if level == "pip" else 0.0
-        half = math.radians(twist) / 2
-        body = _sub(body, "body", name=f"{digit}_{segment}", pos=(0, 0, pos),
-                    **({"quat": (math.cos(half), 0, 0, math.sin(half))} if twist else {}))
-        _sub(body, "joint", name=f"{digit}_{level}", class_=level)
-        _phalanx(body, length, radius * (0.92 if level == "dip" else 1.0))
-        pos = length
-    _sub(body, "site", name=f"{digit}_tip", pos=(0, 0, lengths[-1]), class_="fingertip")
-
-
-def _finger(palm: ET.Element, finger: dims.FingerDims) -> None:
-    """The abduction, MCP, PIP and DIP hinges on the URDF's joint origins and axes (every frame parallel to the
-    palm's, as in the URDF), each phalanx a capsule on the finger's centre plane, half its width from the face the
-    joint origins lie on."""
+def _finger(palm: ET.Element, finger: dims.FingerDims, sideways: str = "abduction") -> None:
+    """The sideways (abduction, or the thumb's roll), MCP, PIP and DIP hinges on the URDF's joint origins and axes
+    (every frame parallel to the palm's, as in the URDF), each phalanx a capsule on the digit's centre plane, half
+    its width from the face the joint origins lie on."""
     axis = np.asarray(finger.flexion_axis) / np.linalg.norm(finger.flexion_axis)
-    hinges = [np.asarray(pos) for pos in finger.body_origins.values()]  # abduction, MCP, PIP, DIP
+    hinges = [np.asarray(pos) for pos in finger.body_origins.values()]  # sideways, MCP, PIP, DIP
     knuckle = _sub(palm, "body", name=f"{finger.name}_knuckle", pos=hinges[0])
-    _sub(knuckle, "joint", name=f"{finger.name}_abduction", class_="abduction", axis=finger.abduction_axis)
+    _sub(knuckle, "joint", name=f"{finger.name}_{sideways}", class_=sideways, axis=finger.abduction_axis)
     proximal_width = finger.widths[0]
     _sub(knuckle, "geom", class_="visual", type="sphere", size=proximal_width / 2)
     _sub(knuckle, "geom", class_="collision", size=proximal_width / 2,
@@ -109,11 +73,12 @@ def _finger(palm: ET.Element, finger: dims.FingerDims) -> None:
 
 
 def _thumb(palm: ET.Element) -> None:
-    thumb = dims.THUMB_DIMS
-    _comment(palm, "thumb: all three hinges about the reference's first thumb axis, so it curls across the palm")
-    base = _sub(palm, "body", name="thumb_base", pos=thumb.base, quat=mat_to_quat(thumb_frame()))
-    _sub(base, "geom", class_="visual", type="sphere", size=thumb.radius * 1.2)
-    _digit_chain(base, "thumb", (thumb.proximal, thumb.middle, thumb.distal), thumb.radius, thumb.pip_twist_deg)
+    thumb, chain = dims.THUMB_DIMS, dims.thumb_chain_at_rest()
+    _comment(palm, f"thumb: the URDF's chain with its basal rotation thumb_yaw held at {dims.THUMB_ROTATION_RAD:g} rad "
+             "by the rotation servo (a fixed frame here) and thumb_roll resting mid-range; README step 6")
+    # The rotation joint's base parts (thumb_cmc_a/b) as one drawn capsule from the rotation axis to the roll hinge.
+    _sub(palm, "geom", class_="visual", fromto=(*thumb.rotation_pos, *chain.abduction_pos), size=chain.widths[0] / 2)
+    _finger(palm, chain, sideways="roll")
 
 
 def _defaults(root: ET.Element) -> None:
@@ -123,8 +88,8 @@ def _defaults(root: ET.Element) -> None:
     _sub(hand, "geom", density=dims.PRINTED_DENSITY)
     for cls, physics in dims.JOINT_PHYSICS.items():
         joint_default = _sub(hand, "default", class_=cls)
-        limits = dims.ABDUCTION_RANGE if cls == "abduction" else dims.FLEXION_RANGE
-        axis = (1, 0, 0) if cls == "abduction" else (0, 1, 0)
+        limits = dims.JOINT_RANGES[cls]
+        axis = (0, 1, 0) if cls in LEVELS else (1, 0, 0)  # every hinge is given its own axis; this is a default
         _comment(joint_default, f"{cls}: spring to straight, stiffness/damping/armature reasons in twin/dimensions.py")
         _sub(joint_default, "joint", type="hinge", axis=axis, range=limits, springref="0",
              stiffness=physics.stiffness, damping=physics.damping, armature=physics.armature,
@@ -149,20 +114,18 @@ def _defaults(root: ET.Element) -> None:
 def max_cable_pull() -> float:
     """Longest cable pull any servo needs (m): every joint it crosses at its flexion limit (abduction at its extreme)."""
     def pull(servo: dims.ServoSpec) -> float:
-        return sum(abs(arm) * (dims.ABDUCTION_RANGE[1] if joint.endswith("abduction") else dims.FLEXION_RANGE[1])
-                   for joint, arm in servo.pulls)
+        return sum(abs(arm) * max(map(abs, dims.joint_range(joint))) for joint, arm in servo.pulls)
     return max(pull(servo) for servo in dims.SERVOS)
 
 
 def _contact_excludes(root: ET.Element) -> None:
     contact = _sub(root, "contact")
-    _comment(contact, "a knuckle's capsule (and the thumb's base) sits in the palm, and a knuckle meets its proximal "
-             "phalanx at the MCP hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, "
-             "and the palm is welded to the world)")
-    _sub(contact, "exclude", body1="palm", body2="thumb_proximal")  # the thumb's base is mounted in the palm
-    for finger in FINGERS:
-        _sub(contact, "exclude", body1="palm", body2=f"{finger}_knuckle")
-        _sub(contact, "exclude", body1=f"{finger}_knuckle", body2=f"{finger}_proximal")
+    _comment(contact, "a knuckle's capsule sits in the palm, and a knuckle meets its proximal phalanx at the MCP "
+             "hinge: those pairs touch by construction (MuJoCo filters only parent-child pairs, and the palm is "
+             "welded to the world)")
+    for digit in DIGITS:
+        _sub(contact, "exclude", body1="palm", body2=f"{digit}_knuckle")
+        _sub(contact, "exclude", body1=f"{digit}_knuckle", body2=f"{digit}_proximal")
 
 
 def _tendons_and_actuators(root: ET.Element) -> None:
