@@ -2,12 +2,12 @@
 
 Every DexHand builder has the CAD; it is CC BY-NC-SA and not ours to ship, so nothing of it is in this repository.
 Given a local ``dexhand_description`` folder (its ``urdf/dexhand-right.urdf`` and STL meshes), this writes a twin
-whose palm and fingers are drawn with those meshes as visual geoms, on the same bodies, joints and tendons;
-collision keeps the simple capsules and box. It works because the twin's finger bodies are the URDF's link frames
-(theta_sim/twin/dimensions.py: the same joint origins, every frame parallel to the palm's), so a link's visual
-origin from the URDF places its mesh in the twin's body as it is. The thumb keeps its capsules until its hinges are
-the URDF's too (its meshes would not line up), and only the right hand is built (the URDF's left hand is not an
-exact mirror of its right).
+whose palm, fingers and thumb are drawn with those meshes as visual geoms, on the same bodies, joints and
+tendons; collision keeps the simple capsules and box. It works because the twin's bodies sit on the URDF's link
+frames (theta_sim/twin/dimensions.py: the same joint origins): the URDF is posed as the twin holds its thumb
+(`thumb_yaw` at THUMB_ROTATION_RAD, `thumb_roll` at its centre), and each link's mesh is placed in its twin body by
+the link's pose relative to that body. Only the right hand is built (the URDF's left hand is not an exact mirror of
+its right).
 """
 
 from __future__ import annotations
@@ -28,12 +28,17 @@ from theta_sim.twin.mjcf import HAND_FILES, SCENE_FILES, build_hand_xml, build_s
 URDF_FILE = Path("urdf") / "dexhand-right.urdf"
 PALM_LINK = "index_bulk_1"  # its frame is the twin's palm frame
 PALM_LINKS = ("index_bulk_1", "middle_bulk_1", "ring_bulk_1", "pinky_bulk_1", "hand-cover_1")
-# URDF link -> the twin body that carries its mesh
+# URDF link -> the twin body that carries its mesh. The thumb's first part turns with `thumb_yaw`, which the twin
+# holds still, so it rides on the palm; the second turns with `thumb_roll`, the twin's thumb_knuckle body.
+THUMB_LINKS: dict[str, str] = {"thumb_cmc_b_1": "palm", "thumb_cmc_a_1": "thumb_knuckle", "thumb_plp_1": "thumb_proximal",
+                               "thumb_mlp_1": "thumb_middle", "thumb_tip_1": "thumb_distal"}
 LINK_BODIES: dict[str, str] = {
     **{link: "palm" for link in PALM_LINKS},
     **{f"{finger}_{part}_1": f"{finger}_{segment}" for finger in FINGERS
        for part, segment in (("knuckle", "knuckle"), ("plp", "proximal"), ("mlp", "middle"), ("tip", "distal"))},
+    **THUMB_LINKS,
 }
+THUMB_JOINTS = ("thumb_yaw", "thumb_roll")  # the URDF joints posed as the twin holds them
 FRAME_TOLERANCE_M = 0.001  # a link frame further than this from its twin body: a different hand, not this URDF
 
 
@@ -54,7 +59,7 @@ def _mesh_file(description: Path, filename: str) -> Path:
 
 
 def read_part_meshes(description: Path) -> list[PartMesh]:
-    """The palm and finger meshes of a local dexhand_description package, placed in the twin's bodies."""
+    """The palm, finger and thumb meshes of a local dexhand_description package, placed in the twin's bodies."""
     import yourdfpy
 
     description = Path(description)
@@ -68,19 +73,25 @@ def read_part_meshes(description: Path) -> list[PartMesh]:
     missing = [link for link in LINK_BODIES if link not in urdf.link_map]
     if missing:
         raise ThetaSimError(f"{urdf_path} lacks the DexHand links {', '.join(missing)}: is it the DexHand's URDF?")
+    missing = [joint for joint in THUMB_JOINTS if joint not in urdf.joint_map]
+    if missing:
+        raise ThetaSimError(f"{urdf_path} lacks the DexHand joints {', '.join(missing)}: is it the DexHand's URDF?")
+    urdf.update_cfg({"thumb_yaw": dims.THUMB_ROTATION_RAD, "thumb_roll": dims.THUMB_ROLL_CENTRE_RAD})
     palm = np.linalg.inv(urdf.get_transform(PALM_LINK))
-    body_origins = {f"{finger}_{segment}": np.asarray(pos) for finger in FINGERS
-                    for segment, pos in dims.FINGER_DIMS[finger].body_origins.items()}
+    chains = {finger: dims.FINGER_DIMS[finger] for finger in FINGERS} | {"thumb": dims.thumb_chain_at_rest()}
+    body_origins = {"palm": np.zeros(3)} | {f"{digit}_{segment}": np.asarray(pos) for digit, chain in chains.items()
+                                            for segment, pos in chain.body_origins.items()}
     parts = []
     for link, body in LINK_BODIES.items():
         in_palm = palm @ urdf.get_transform(link)
-        if not np.allclose(in_palm[:3, :3], np.eye(3), atol=1e-6):
+        if link not in THUMB_LINKS and not np.allclose(in_palm[:3, :3], np.eye(3), atol=1e-6):
             raise ThetaSimError(f"{urdf_path}: link {link} is rotated at zero joint angles; the twin's frames are not")
         off_by = 0.0 if body == "palm" else float(np.linalg.norm(in_palm[:3, 3] - body_origins[body]))
         if off_by > FRAME_TOLERANCE_M:
             raise ThetaSimError(f"{urdf_path}: link {link} sits {1000 * off_by:.1f} mm from the twin's {body}; the twin "
                                 f"is built from {dims.URDF_SOURCE}, so this package is another hand's")
-        in_body = in_palm if body == "palm" else np.eye(4)
+        in_body = in_palm.copy()
+        in_body[:3, 3] -= body_origins[body]  # twin bodies are not rotated: only their origin differs from the palm's
         for visual in urdf.link_map[link].visuals:
             mesh = visual.geometry.mesh if visual.geometry is not None else None
             if mesh is None:
