@@ -34,7 +34,7 @@ def measure(rotation: float, gestures) -> list[tuple[float, tuple[float, float, 
     for gesture in gestures:
         fingers = PINCH_CONTACTS[gesture.name]
         pose_kinematically(model, data, gesture.angles)
-        rows.append((tip_gap(model, data, fingers), nearest_thumb_pose(model, data, gesture.angles, fingers)))
+        rows.append((tip_gap(data, fingers), nearest_thumb_pose(model, data, gesture.angles, fingers)))
     return rows
 
 

@@ -529,7 +529,7 @@ def test_shipped_calibration_loads_and_covers_a_full_fist(device_id):
     np.testing.assert_allclose(sent.joints, 90.0, atol=1e-6)
 
 
-def test_example_device_has_inverted_ulnar_servos():
+def test_example_device_inverts_the_servo_facing_each_knuckle_pairs_other():
     calibration = load_calibration("dexhand-example")
     inverted = {name for name, servo in calibration.servos.items() if servo.inverted}
     assert inverted == {f"{f}_knuckle_ulnar" for f in FINGERS} | {"thumb_knuckle_inward"}

@@ -98,3 +98,23 @@ def test_the_largest_coupling_error_is_what_the_model_readme_says():
     found = _sentence(r"in the shipped 40 gestures the largest is ([\d.]+) deg")
     worst = max(servo_map.coupling_error_deg(np.array(g.angles)).max() for g in load_gestures())
     assert round(worst, 1) == float(found.group(1))
+
+
+def test_the_pinch_table_is_what_the_model_readme_says():
+    import mujoco
+
+    from theta_sim.operator.contacts import PINCH_CONTACTS
+    from theta_sim.twin.model import HAND_XML
+    from theta_sim.twin.pinch import nearest_thumb_pose, pose_kinematically, tip_gap
+
+    model = mujoco.MjModel.from_xml_path(str(HAND_XML))
+    data = mujoco.MjData(model)
+    text = " ".join(DEXHAND_README.read_text().split())
+    rows = re.findall(r"\| ([A-Z][\w -]+?) \| (\d+) \| ([\d.]+) \| (\d+) / (\d+) \|", text)
+    assert {name for name, *_ in rows} == set(PINCH_CONTACTS), rows
+    for name, table_gap, nearest, mcp, outer in rows:
+        angles, fingers = find_gesture(load_gestures(), name).angles, PINCH_CONTACTS[name]
+        pose_kinematically(model, data, angles)
+        assert round(tip_gap(data, fingers) * 1000) == int(table_gap), name
+        found_mcp, found_outer, gap = nearest_thumb_pose(model, data, angles, fingers)
+        assert (round(gap * 1000, 1), round(found_mcp), round(found_outer)) == (float(nearest), int(mcp), int(outer))

@@ -24,7 +24,7 @@ def test_the_held_rotation_lets_the_thumb_reach_the_index_and_middle_fingertips(
     model, data = sim_hand.simulation()
     reach = {name: nearest_thumb_pose(model, data, find_gesture(GESTURES, name).angles, fingers)[2]
              for name, fingers in PINCH_CONTACTS.items()}
-    assert {name for name, gap in reach.items() if gap <= 0.008} == set(REACHABLE), reach
+    assert {name for name, gap in reach.items() if gap <= CONTACT_TOLERANCE_M} == set(REACHABLE), reach
 
 
 @pytest.mark.parametrize("name", REACHABLE)
@@ -41,4 +41,4 @@ def test_the_thumb_tip_meets_the_fingertip_in_the_simulated_hand(sim_hand, name)
     command[thumb] = (thumb_mcp, thumb_outer, thumb_outer)
     sim_hand.send(command)
     sim_hand.settle(1.0)
-    assert tip_gap(model, data, fingers) <= CONTACT_TOLERANCE_M
+    assert tip_gap(data, fingers) <= CONTACT_TOLERANCE_M

@@ -14,9 +14,9 @@
  * - The simulation is paced to real time unless -f is given, when it runs as fast as the CPU allows: simulated
  *   time never runs ahead of wall time, and when the CPU cannot keep up it stays behind by at most ~20 ms instead
  *   of racing to catch up, so simulated intervals (the watchdog, say) last about as long in wall time.
- * - The 15 servo pins are the firmware's own SERVO_PINS (this file includes firmware/theta_hand/hand_config.h),
+ * - The 15 servo pins are the firmware's own SERVO_PINS, and THUMB_ROTATION_PIN (this file includes hand_config.h),
  *   watched through their port pin IRQs; each high pulse is timed in simulated cycles. Every 100 ms of simulated
- *   time two lines are appended to PULSES_FILE (if given) and flushed:
+ *   time these lines are appended to PULSES_FILE (if given) and flushed:
  *       PULSES <us0> <us1> ... <us14> T <sim_ms>
  *       EXTREMES <min0> <max0> <min1> <max1> ... <min14> <max14> T <sim_ms>
  *   us_i is the median width in microseconds of servo i's pulses that ended in those 100 ms, min_i / max_i the

@@ -20,7 +20,7 @@
 #define THUMB_ROTATION_PIN 24  // the stock sketch's TRN (Hand_12b.ino at e88ebd7, setup(), line 181)
 
 // Servo pulse: horn angle 0..180 deg -> 700..2300 us (Emax ES3352-class micro servos, shared/REFERENCE.md
-// section 2), one pulse per servo every 20 ms (50 Hz), or as often as the 15 pulses one after another allow.
+// section 2), one pulse per servo every 20 ms (50 Hz), or as often as the 16 pulses one after another allow.
 #define PULSE_MIN_US 700
 #define PULSE_MAX_US 2300
 #define ANGLE_MAX_TENTHS 1800

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from theta_sim.joints import FINGERS
 
 
@@ -31,8 +33,9 @@ class FingerDims:
     shares with the URDF.
     """
     name: str
-    abduction_pos: tuple[float, float, float]  # `{finger}_yaw` origin
-    abduction_axis: tuple[float, float, float]  # `{finger}_yaw` axis negated: + tilts the tip towards the pinky
+    abduction_pos: tuple[float, float, float]  # `{finger}_yaw` origin (the thumb's: `thumb_roll`)
+    abduction_axis: tuple[float, float, float]  # `{finger}_yaw` axis negated, + tilts the tip towards the pinky
+    # (the thumb's: the `thumb_roll` axis as the URDF has it)
     mcp_pos: tuple[float, float, float]  # `{finger}_pitch` origin
     pip_pos: tuple[float, float, float]  # `{finger}_knuckle` origin
     dip_pos: tuple[float, float, float]  # `{finger}_tip` origin
@@ -119,8 +122,6 @@ THUMB_ROLL_RANGE = (-THUMB_ROLL_CENTRE_RAD, THUMB_ROLL_CENTRE_RAD)  # rad, about
 
 def _turned(point, on_line, axis, angle: float) -> tuple[float, float, float]:
     """``point`` turned by ``angle`` rad about the line through ``on_line`` along ``axis`` (Rodrigues)."""
-    import numpy as np
-
     k = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     v = np.asarray(point, dtype=float) - np.asarray(on_line, dtype=float)
     turned = v * math.cos(angle) + np.cross(k, v) * math.sin(angle) + k * k.dot(v) * (1 - math.cos(angle))

@@ -112,7 +112,8 @@ def _defaults(root: ET.Element) -> None:
 
 
 def max_cable_pull() -> float:
-    """Longest cable pull any servo needs (m): every joint it crosses at its flexion limit (abduction at its extreme)."""
+    """Longest cable pull any servo needs (m): every joint it crosses at its flexion limit (a sideways hinge,
+    abduction or the thumb's roll, at its extreme)."""
     def pull(servo: dims.ServoSpec) -> float:
         return sum(abs(arm) * max(map(abs, dims.joint_range(joint))) for joint, arm in servo.pulls)
     return max(pull(servo) for servo in dims.SERVOS)

@@ -16,7 +16,7 @@ from theta_sim.joints import flexion_rad_to_interior_deg
 from theta_sim.twin.dimensions import FLEXION_RANGE
 
 
-def tip_gap(model, data, fingers: tuple[str, ...]) -> float:
+def tip_gap(data, fingers: tuple[str, ...]) -> float:
     """Distance (m) from the thumb tip site to the fingertip site (or the middle of the fingertips) it should meet."""
     target = np.mean([data.site(f"{finger}_tip").xpos for finger in fingers], axis=0)
     return float(np.linalg.norm(data.site("thumb_tip").xpos - target))
@@ -33,7 +33,8 @@ def pose_kinematically(model, data, command_deg) -> None:
 
 def nearest_thumb_pose(model, data, command_deg, fingers: tuple[str, ...]) -> tuple[float, float, float]:
     """Thumb MCP and PIP = DIP interior angles (deg) that bring the thumb tip closest to ``fingers``' tip, with the
-    other joints as ``command_deg`` sets them; and that distance (m). A 3-degree grid, then a 0.5-degree one."""
+    other joints as ``command_deg`` sets them; and that distance (m). A 3-degree grid, then a 0.5-degree one;
+    ``data`` is left in the pose found."""
     import mujoco
 
     pose_kinematically(model, data, command_deg)
@@ -42,7 +43,7 @@ def nearest_thumb_pose(model, data, command_deg, fingers: tuple[str, ...]) -> tu
     def gap(flex_mcp: float, flex_outer: float) -> float:
         data.qpos[mcp], data.qpos[pip], data.qpos[dip] = flex_mcp, flex_outer, flex_outer
         mujoco.mj_kinematics(model, data)
-        return tip_gap(model, data, fingers)
+        return tip_gap(data, fingers)
 
     low, high = FLEXION_RANGE
     coarse = np.arange(low, high + 1e-9, np.radians(3.0))
@@ -51,4 +52,5 @@ def nearest_thumb_pose(model, data, command_deg, fingers: tuple[str, ...]) -> tu
     best = min(((gap(a, b), a, b) for a in np.clip(best[1] + fine, low, high)
                 for b in np.clip(best[2] + fine, low, high)))
     distance, flex_mcp, flex_outer = best
+    gap(flex_mcp, flex_outer)  # leave ``data`` in the pose found
     return float(flexion_rad_to_interior_deg(flex_mcp)), float(flexion_rad_to_interior_deg(flex_outer)), distance
