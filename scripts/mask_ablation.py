@@ -1,0 +1,60 @@
+"""How much of a policy's error is the segmenter's? Its classifier on a dataset, fed with its own masks and with the
+dataset's ground-truth masks, cut and stacked exactly as at inference.
+
+Usage: .venv/bin/python scripts/mask_ablation.py DATASET [--policy POLICY] [--max-samples N]
+Prints, for each kind of mask, the bin accuracy (argmax bins, as `theta-sim evaluate` counts it) and the MAE of the
+expected angles in degrees, overall and per joint.
+Tune on a validation set, not on a held-out test set.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
+from theta_sim.dataset.labels import load_labels
+from theta_sim.joints import JOINT_NAMES, angle_to_bin
+from theta_sim.perception.bins import expected_angles, predicted_bins
+from theta_sim.perception.policy import Policy, classifier_views
+from theta_sim.perception.views import stack_views
+from theta_sim.twin.cameras import CAMERA_NAMES
+
+
+def main() -> None:
+    import cv2
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("data", type=Path)
+    parser.add_argument("--policy", help="policy name or folder (default: the shipped one)")
+    parser.add_argument("--max-samples", type=int)
+    args = parser.parse_args()
+    policy = Policy(args.policy)
+    records = load_labels(args.data).records[: args.max_samples]
+    predictions: dict[str, list[np.ndarray]] = {"own masks": [], "ground-truth masks": []}
+    bins: dict[str, list[np.ndarray]] = {kind: [] for kind in predictions}
+    for record in records:
+        views = [cv2.cvtColor(cv2.imread(str(args.data / view)), cv2.COLOR_BGR2RGB) for view in record.views]
+        originals, resized, own = policy.segmenter.segment_views(dict(zip(CAMERA_NAMES, views)))
+        truth = [cv2.resize((cv2.imread(str(args.data / mask), cv2.IMREAD_GRAYSCALE) > 127).astype(np.uint8),
+                            (policy.width, policy.height), interpolation=cv2.INTER_NEAREST) > 0
+                 for mask in record.masks]
+        for kind, masks in (("own masks", own), ("ground-truth masks", truth)):
+            kept = classifier_views(originals, resized, masks, policy.crop)
+            logits = policy.classifier.run(None, {"views": stack_views(kept)[None]})[0][0]
+            predictions[kind].append(expected_angles(logits, policy.temperature))
+            bins[kind].append(predicted_bins(logits))
+    labels = np.array([record.angles for record in records])
+    print(f"{policy.folder.name} on {args.data} ({len(records)} samples)")
+    for kind, angles in predictions.items():
+        angles = np.array(angles)
+        error = np.abs(angles - labels).mean(axis=0)
+        accuracy = (np.array(bins[kind]) == angle_to_bin(labels)).mean()
+        print(f"{kind}: bin accuracy {accuracy:.4f}, MAE {error.mean():.2f} deg; per joint: "
+              + ", ".join(f"{name} {value:.1f}" for name, value in zip(JOINT_NAMES, error)))
+
+
+if __name__ == "__main__":
+    main()
