@@ -98,6 +98,19 @@ def test_pose_gesture_json(capsys):
     assert err == ""
 
 
+def test_pose_says_what_touches_and_how_far_a_pinch_is_from_closing(capsys):
+    assert main(["pose", "--gesture", "Closed Fist", "--json"]) == 0
+    fist = json.loads(capsys.readouterr().out)
+    assert ["index_distal", "thumb_proximal"] in fist["touching"]  # the thumb rests on the curled fingers
+    assert fist["tip_gap_m"] is None  # not a touching gesture
+    assert main(["pose", "--gesture", "Pinch Thumb-Index"]) == 0
+    table = capsys.readouterr().out
+    gap = float(table.split("thumb tip to fingertip: ")[1].split(" mm")[0])
+    assert 20 < gap < 60  # the table's thumb angles are a person's: the DexHand's tip stays short
+    assert main(["pose", "--gesture", "Open Palm", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["touching"] == []
+
+
 def test_pose_gesture_by_id_and_loose_name_agree(capsys):
     assert main(["pose", "--gesture", "closed_fist", "--json", "--settle", "0.3"]) == 0
     by_name = json.loads(capsys.readouterr().out)

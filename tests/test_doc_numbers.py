@@ -16,6 +16,7 @@ from theta_sim.actuation import servo_map
 from theta_sim.actuation.sim import SimHand
 from theta_sim.gestures import find_gesture, load_gestures
 from theta_sim.joints import JOINT_NAMES, flexion_rad_to_interior_deg
+from theta_sim.twin.contacts import touching_parts
 
 DEXHAND_README = Path(__file__).resolve().parents[1] / "assets" / "dexhand" / "README.md"
 MCP = [i for i, name in enumerate(JOINT_NAMES) if name.endswith("_mcp")]
@@ -42,9 +43,7 @@ def _settle_every_gesture(contacts: bool) -> dict:
             hand.reset()
             sent = hand.send(gesture.angles)
             hand.settle(1.0)
-            model, data = hand.simulation()
-            touching = any("world" not in (model.body(model.geom_bodyid[c.geom1]).name,
-                                           model.body(model.geom_bodyid[c.geom2]).name) for c in data.contact[:data.ncon])
+            touching = bool(touching_parts(*hand.simulation()))
             results[gesture.name] = (np.array(sent.requested), hand.read(), touching)
     return results
 

@@ -9,6 +9,7 @@ from theta_sim.actuation.calibration import load_calibration
 from theta_sim.actuation.sim import SimHand
 from theta_sim.gestures import load_gestures
 from theta_sim.joints import JOINT_NAMES, SIDEWAYS_JOINT_NAMES, joint_index
+from theta_sim.twin.contacts import touching_digits
 from theta_sim.twin.dimensions import SERVOS
 
 GESTURES = load_gestures()
@@ -23,15 +24,7 @@ def _expected(sim_hand, command) -> np.ndarray:
 
 
 def _touching_digits(sim_hand) -> set[str]:
-    """Digits with a part in contact with another part of the hand (the floor aside)."""
-    model, data = sim_hand.simulation()
-    touching = set()
-    for contact in data.contact[: data.ncon]:
-        bodies = [model.body(model.geom_bodyid[geom]).name for geom in (contact.geom1, contact.geom2)]
-        if "world" in bodies:
-            continue
-        touching |= {body.split("_")[0] for body in bodies}
-    return touching
+    return touching_digits(*sim_hand.simulation())
 
 
 @pytest.mark.parametrize("gesture", GESTURES, ids=lambda g: g.name)

@@ -53,8 +53,10 @@ def cmd_pose(args) -> None:
         angles, label, name = _parse_angles(args.angles), "custom angles", ""
     if args.hand == "operator":
         return _pose_operator(args, angles, label, name)
+    from theta_sim.operator.contacts import contact_fingers
+
     with create_backend(args) as hand:
-        report = drive_to(hand, angles, args.settle)
+        report = drive_to(hand, angles, args.settle, pinch=contact_fingers(name))
         if args.png:
             if hand.simulation() is None:
                 raise CommandError(f"--png needs the simulated hand; backend {hand.backend!r} has no cameras")
@@ -114,6 +116,11 @@ def _print_pose_table(report, label: str) -> None:
         print(f"{name:<12}{commanded:>9.1f}{reached:>9.1f}{reached - commanded:>+8.1f}")
     if report.sent.clamped_joints:
         print(f"clamped to [90, 180] deg: {', '.join(report.sent.clamped_joints)}")
+    if report.touching:  # a digit stopped by another part of the hand is short of its command: say which
+        print(f"touching: {', '.join(' - '.join(pair) for pair in report.touching)}")
+    if report.tip_gap_m is not None:
+        print(f"thumb tip to fingertip: {report.tip_gap_m * 1000:.1f} mm (the gesture's thumb angles are a person's; "
+              "assets/dexhand/README.md, step 6, says which pinches the DexHand's thumb can close)")
 
 
 def cmd_gestures(args) -> None:

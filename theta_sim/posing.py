@@ -26,6 +26,8 @@ class PoseReport:
     sent: Sent
     reached: np.ndarray | None  # 15 interior degrees measured (twin) or acknowledged (hardware); None: unknown
     settled_s: float  # seconds held on the hand's clock (simulated: whole physics steps; or wall time)
+    touching: tuple[tuple[str, str], ...] | None = None  # the twin's parts in contact at the end; None: not a twin
+    tip_gap_m: float | None = None  # touching gestures on the twin: thumb tip to the fingertip it should meet
 
     def as_dict(self) -> dict:
         """The JSON of ``theta-sim pose --json``: joint names, then angle lists in that order, and the servos."""
@@ -38,11 +40,16 @@ class PoseReport:
             "clamped_joints": list(self.sent.clamped_joints),
             "clamped_servos": list(self.sent.clamped_servos),
             "settled_s": round(self.settled_s, 6),
+            "touching": None if self.touching is None else [list(pair) for pair in self.touching],
+            "tip_gap_m": None if self.tip_gap_m is None else round(self.tip_gap_m, 5),
         }
 
 
-def drive_to(hand: Hand, command: Command, settle_s: float = DEFAULT_SETTLE_S) -> PoseReport:
-    """Send the command, hold it for ``settle_s`` on the hand's clock, then read it back."""
+def drive_to(hand: Hand, command: Command, settle_s: float = DEFAULT_SETTLE_S,
+             pinch: tuple[str, ...] = ()) -> PoseReport:
+    """Send the command, hold it for ``settle_s`` on the hand's clock, then read it back. On the twin, also which
+    of its parts touch, and with ``pinch`` (the fingers a touching gesture's thumb should meet) how far apart the
+    tips are."""
     if isinstance(settle_s, bool) or not isinstance(settle_s, Real) or not math.isfinite(settle_s) or settle_s < 0:
         raise CommandError(f"settle time must be a finite number of seconds >= 0, got {settle_s!r}")
     command = parse_command(command)
@@ -51,4 +58,11 @@ def drive_to(hand: Hand, command: Command, settle_s: float = DEFAULT_SETTLE_S) -
     hand.settle(settle_s)  # simulated time on the twin; wall time, heartbeats sent, on hardware
     # A hand whose protocol has no acknowledgements (the stock firmware) cannot say where it is.
     reached = hand.read() if hand.reports_pose else None
-    return PoseReport(command, sent, reached, hand.time - started)
+    simulation = hand.simulation()
+    if simulation is None:
+        return PoseReport(command, sent, reached, hand.time - started)
+    from theta_sim.twin.contacts import touching_parts
+    from theta_sim.twin.pinch import tip_gap
+
+    return PoseReport(command, sent, reached, hand.time - started, touching_parts(*simulation),
+                      tip_gap(simulation[1], pinch) if pinch else None)
