@@ -54,7 +54,7 @@
       <geom name="palm" class="visual" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 -0.02455 0.0365" />
       <geom name="palm_collision" class="collision" type="box" size="0.01775 0.04535 0.0365" pos="0.00275 -0.02455 0.0365" />
       <geom name="forearm" class="visual" type="cylinder" material="printed_pla_dark" fromto="0 -0.02455 0 0 -0.02455 -0.05" size="0.025" />
-      <!-- thumb: the URDF's chain with its basal rotation thumb_yaw held at 0.654498 rad by the rotation servo (a fixed frame here) and thumb_roll resting mid-range; README step 6 -->
+      <!-- thumb: the URDF's chain with its basal rotation thumb_yaw held at 37.5 deg by the rotation servo (a fixed frame here) and thumb_roll resting mid-range; README step 6 -->
       <geom class="visual" fromto="0.0269 -0.0015 0.0127 0.0285677603 0.00449072615 0.00387844822" size="0.0082" />
       <body name="thumb_knuckle" pos="0.0285677603 0.00449072615 0.00387844822">
         <joint name="thumb_roll" class="roll" axis="-0.809076985 -0.1791795 -0.559719188" />

@@ -74,8 +74,9 @@ def _finger(palm: ET.Element, finger: dims.FingerDims, sideways: str = "abductio
 
 def _thumb(palm: ET.Element) -> None:
     thumb, chain = dims.THUMB_DIMS, dims.thumb_chain_at_rest()
-    _comment(palm, f"thumb: the URDF's chain with its basal rotation thumb_yaw held at {dims.THUMB_ROTATION_RAD:g} rad "
-             "by the rotation servo (a fixed frame here) and thumb_roll resting mid-range; README step 6")
+    _comment(palm, f"thumb: the URDF's chain with its basal rotation thumb_yaw held at "
+             f"{np.degrees(dims.THUMB_ROTATION_RAD):g} deg by the rotation servo (a fixed frame here) and thumb_roll "
+             "resting mid-range; README step 6")
     # The rotation joint's base parts (thumb_cmc_a/b) as one drawn capsule from the rotation axis to the roll hinge.
     _sub(palm, "geom", class_="visual", fromto=(*thumb.rotation_pos, *chain.abduction_pos), size=chain.widths[0] / 2)
     _finger(palm, chain, sideways="roll")
