@@ -15,7 +15,7 @@ import pytest
 from theta_sim.actuation import servo_map
 from theta_sim.actuation.sim import SimHand
 from theta_sim.gestures import find_gesture, load_gestures
-from theta_sim.joints import JOINT_NAMES, flexion_rad_to_interior_deg
+from theta_sim.joints import JOINT_NAMES
 from theta_sim.twin.contacts import touching_parts
 
 DEXHAND_README = Path(__file__).resolve().parents[1] / "assets" / "dexhand" / "README.md"
@@ -60,8 +60,6 @@ def settled_with_contacts():
     return _settle_every_gesture(contacts=True)
 
 
-def _coupled(command: np.ndarray) -> np.ndarray:
-    return flexion_rad_to_interior_deg(servo_map.reached_flexions(servo_map.cable_pulls_for(command))[:len(JOINT_NAMES)])
 
 
 def test_the_fist_shortfall_is_what_the_model_readme_says(settled):
@@ -80,7 +78,7 @@ def test_the_forty_gestures_reach_what_the_model_readme_says(settled):
     mcp_worst = pip_dip_worst = 0.0
     for command, reached, _ in settled.values():
         mcp_worst = max(mcp_worst, np.abs(reached - command)[MCP].max())
-        pip_dip_worst = max(pip_dip_worst, np.abs(reached - _coupled(command))[PIP_DIP].max())
+        pip_dip_worst = max(pip_dip_worst, np.abs(reached - servo_map.reachable_deg(command))[PIP_DIP].max())
     assert (round(mcp_worst, 2), round(pip_dip_worst, 2)) == (mcp_said, pip_dip_said)
 
 
@@ -90,7 +88,7 @@ def test_the_contacts_in_the_forty_gestures_are_what_the_model_readme_says(settl
     count, worst = int(found.group(1)), float(found.group(2))
     touching = [(command, reached) for command, reached, touches in settled_with_contacts.values() if touches]
     assert len(touching) == count
-    assert round(max(np.abs(reached - _coupled(command)).max() for command, reached in touching), 1) == worst
+    assert round(max(np.abs(reached - servo_map.reachable_deg(command)).max() for command, reached in touching), 1) == worst
 
 
 def test_the_largest_coupling_error_is_what_the_model_readme_says():

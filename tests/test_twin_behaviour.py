@@ -23,16 +23,12 @@ def _expected(sim_hand, command) -> np.ndarray:
     return sim_hand.servo_map.joint_angles(sim_hand.servo_map.servo_angles(np.asarray(command, dtype=float)))
 
 
-def _touching_digits(sim_hand) -> set[str]:
-    return touching_digits(*sim_hand.simulation())
-
-
 @pytest.mark.parametrize("gesture", GESTURES, ids=lambda g: g.name)
 def test_gesture_is_reached_within_a_second_unless_a_contact_holds_the_digit(sim_hand, gesture):
     sim_hand.send(gesture.angles)
     sim_hand.settle(1.0)
     error = np.abs(sim_hand.read() - _expected(sim_hand, gesture.angles))
-    touching = _touching_digits(sim_hand)
+    touching = touching_digits(*sim_hand.simulation())
     for name, amount in zip(JOINT_NAMES, error):
         # The thumb folds onto the palm or onto curled fingers in many gestures, as the DexHand's would: a digit
         # stopped by another part of the hand is physics. Every other joint is where its cables put it.
@@ -92,7 +88,7 @@ def test_a_fist_closes_within_half_a_second_and_the_thumb_rests_on_it(sim_hand):
     # and stops there, short of 90 deg, without opening them.
     reached = sim_hand.read()
     assert np.all(reached[FINGER_JOINTS] <= 95)
-    assert reached[joint_index("thumb_mcp")] < 160 and {"thumb", "index"} <= _touching_digits(sim_hand)
+    assert reached[joint_index("thumb_mcp")] < 160 and {"thumb", "index"} <= touching_digits(*sim_hand.simulation())
 
 
 @pytest.mark.parametrize("servo", SERVOS, ids=lambda s: s.name)

@@ -83,10 +83,14 @@ def reached_flexions(pulls_m: np.ndarray) -> np.ndarray:
     return _STATICS.settle(pulls_m)
 
 
+def reachable_deg(interior_deg: np.ndarray) -> np.ndarray:
+    """The 15 interior angles (deg) the settled hand reaches for a command: each digit's PIP and DIP coupled."""
+    return flexion_rad_to_interior_deg(reached_flexions(cable_pulls_for(interior_deg))[: len(JOINT_NAMES)])
+
+
 def coupling_error_deg(interior_deg: np.ndarray) -> np.ndarray:
     """Per joint, how far the settled hand must stay from the command because of the PIP/DIP coupling (degrees)."""
-    reached = flexion_rad_to_interior_deg(reached_flexions(cable_pulls_for(interior_deg))[: len(JOINT_NAMES)])
-    return np.abs(reached - np.asarray(interior_deg, dtype=float))
+    return np.abs(reachable_deg(interior_deg) - np.asarray(interior_deg, dtype=float))
 
 
 def pull_to_horn_deg(pulls_m: np.ndarray) -> np.ndarray:
