@@ -64,6 +64,19 @@ def test_a_command_goes_out_inside_every_servos_range(build):
         assert sent.clamped_joints == ()
 
 
+def test_a_retarget_drives_every_backend_to_its_angles_and_never_past_a_limit(build):
+    """The hand hook: the servos get the retargeted angles (clamped to the joint range like any command), and
+    Sent says both what was asked and what the retarget made of it."""
+    with build() as unconnected, unconnected as hand:
+        plain = hand.send(FIST).servos
+        hand.retarget = lambda angles: angles + 30.0  # pushes the fist's 90s to 120 and its 180s past the range
+        sent = hand.send(FIST)
+        np.testing.assert_allclose(sent.requested, FIST)
+        np.testing.assert_allclose(sent.retargeted, np.minimum(FIST + 30.0, 180.0))
+        np.testing.assert_allclose(sent.servos, hand.servo_map.servo_angles(sent.retargeted))
+        assert not np.allclose(sent.servos, plain) and _in_range(hand, sent.servos)
+
+
 def test_out_of_range_joints_are_clamped_and_named(build):
     with build() as unconnected, unconnected as hand:
         wild = np.full(15, 150.0)

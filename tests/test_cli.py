@@ -103,10 +103,14 @@ def test_pose_says_what_touches_and_how_far_a_pinch_is_from_closing(capsys):
     fist = json.loads(capsys.readouterr().out)
     assert ["index_distal", "thumb_proximal"] in fist["touching"]  # the thumb rests on the curled fingers
     assert fist["tip_gap_m"] is None  # not a touching gesture
-    assert main(["pose", "--gesture", "Pinch Thumb-Index"]) == 0
+    assert main(["pose", "--gesture", "Pinch Thumb-Index", "--retarget", "none"]) == 0
     table = capsys.readouterr().out
     gap = float(table.split("thumb tip to fingertip: ")[1].split(" mm")[0])
     assert 20 < gap < 60  # the table's thumb angles are a person's: the DexHand's tip stays short
+    assert main(["pose", "--gesture", "Pinch Thumb-Index"]) == 0  # retargeted by default: the tips meet
+    table = capsys.readouterr().out
+    assert float(table.split("thumb tip to fingertip: ")[1].split(" mm")[0]) < 10
+    assert "retarget" in table.splitlines()[1]  # the table shows the angles the hand was driven to
     assert main(["pose", "--gesture", "Open Palm", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["touching"] == []
 

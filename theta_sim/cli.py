@@ -104,23 +104,33 @@ def _write_pose_png(model, data, path: Path, label: str) -> None:
 
 
 def _print_pose_table(report, label: str) -> None:
+    import numpy as np
+
     print(f"{label}: after {report.settled_s:g} s")
-    if report.reached is not None:
-        print(f"{'joint':<12}{'command':>9}{'reached':>9}{'error':>8}")
+    retargeted = report.sent.retargeted
+    if retargeted is not None and np.array_equal(retargeted, report.sent.requested):
+        retargeted = None  # nothing moved: no column for it
+    # The hand was asked for the retargeted angles where its retarget moved them: its error is against those.
+    asked = report.sent.requested if retargeted is None else retargeted
+    middle = "" if retargeted is None else f"{'retarget':>9}"
     if report.reached is None:
-        print(f"{'joint':<12}{'command':>9}{'sent':>9}   (the hand does not report its pose)")
-        for name, commanded, sent in zip(JOINT_NAMES, report.command, report.sent.requested):
-            print(f"{name:<12}{commanded:>9.1f}{sent:>9.1f}")
+        print(f"{'joint':<12}{'command':>9}{middle}{'sent':>9}   (the hand does not report its pose)")
+        for name, commanded, sent in zip(JOINT_NAMES, report.command, asked):
+            print(f"{name:<12}{commanded:>9.1f}{'' if retargeted is None else f'{sent:>9.1f}'}{sent:>9.1f}")
         return
-    for name, commanded, reached in zip(JOINT_NAMES, report.command, report.reached):
-        print(f"{name:<12}{commanded:>9.1f}{reached:>9.1f}{reached - commanded:>+8.1f}")
+    print(f"{'joint':<12}{'command':>9}{middle}{'reached':>9}{'error':>8}")
+    for name, commanded, target, reached in zip(JOINT_NAMES, report.command, asked, report.reached):
+        print(f"{name:<12}{commanded:>9.1f}{'' if retargeted is None else f'{target:>9.1f}'}{reached:>9.1f}"
+              f"{reached - target:>+8.1f}")
     if report.sent.clamped_joints:
         print(f"clamped to [90, 180] deg: {', '.join(report.sent.clamped_joints)}")
     if report.touching:  # a digit stopped by another part of the hand is short of its command: say which
         print(f"touching: {', '.join(' - '.join(pair) for pair in report.touching)}")
     if report.tip_gap_m is not None:
-        print(f"thumb tip to fingertip: {report.tip_gap_m * 1000:.1f} mm (the gesture's thumb angles are a person's; "
-              "assets/dexhand/README.md, step 6, says which pinches the DexHand's thumb can close)")
+        note = "retargeted for the DexHand's thumb" if retargeted is not None else \
+            "the gesture's own thumb angles, a person's: --retarget pinch closes the pinches the DexHand can"
+        print(f"thumb tip to fingertip: {report.tip_gap_m * 1000:.1f} mm ({note}; assets/dexhand/README.md, step 6, "
+              "says which pinches the DexHand's thumb can close)")
 
 
 def cmd_gestures(args) -> None:
@@ -356,6 +366,10 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reconnect", action="store_true",
                         help="serial backend: reopen a vanished port with backoff")
     parser.add_argument("--calibration", type=Path, metavar="JSON", help="calibration file (default: shipped)")
+    parser.add_argument("--retarget", choices=("pinch", "none"), default="pinch",
+                        help="pinch: near a touching gesture of the table, move the thumb and the touched fingers "
+                             "so the DexHand's thumb tip meets the fingertip (its thumb is not a person's; "
+                             "theta_sim/twin/retarget.py); none: send the angles as they are (default %(default)s)")
     parser.add_argument("--scene", type=Path, metavar="XML",
                         help="sim backend: the MJCF scene to simulate (default: the shipped twin; e.g. the twin with "
                              "the DexHand's own meshes that `build-model --dexhand-description` writes)")
@@ -374,7 +388,12 @@ def create_backend(args):
         if not args.scene.is_file():
             raise CommandError(f"--scene {args.scene}: no such file")
         options["scene"] = args.scene
-    return create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options)
+    hand = create_hand(args.backend, device_id=args.device_id, calibration_file=args.calibration, **options)
+    if args.retarget == "pinch":
+        from theta_sim.twin.retarget import PinchRetarget
+
+        hand.retarget = PinchRetarget()
+    return hand
 
 
 def build_parser() -> argparse.ArgumentParser:

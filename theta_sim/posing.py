@@ -35,6 +35,8 @@ class PoseReport:
             "joints": list(JOINT_NAMES),
             "command": _rounded(self.command),
             "sent": _rounded(self.sent.requested),  # the command after the joint-limit clamp
+            # what the hand's retarget made of it (the angles the hand was driven to); None: no retarget
+            "retargeted": None if self.sent.retargeted is None else _rounded(self.sent.retargeted),
             "reached": None if self.reached is None else _rounded(self.reached),
             "servos": dict(zip(SERVO_NAMES, _rounded(self.sent.servos))),
             "clamped_joints": list(self.sent.clamped_joints),

@@ -1,8 +1,9 @@
 """The one actuator interface: every backend (the MuJoCo twin, the real hand over serial, test fakes) is a Hand.
 
 A command is 15 interior joint angles in degrees (the paper's convention, JOINT_NAMES order, or a mapping by name).
-``send()`` validates it, clamps it to the joint limits, maps it through the calibrated ServoMap to 15 horn angles,
-clamps those to each servo's calibrated range, hands them to the backend and returns exactly what was sent.
+``send()`` validates it, clamps it to the joint limits, retargets it where the hand has a ``retarget`` (the operator's
+angles made into the DexHand's: ``theta_sim.twin.retarget``), maps it through the calibrated ServoMap to 15 horn
+angles, clamps those to each servo's calibrated range, hands them to the backend and returns exactly what was sent.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from numbers import Real
 from typing import ClassVar
@@ -88,6 +89,7 @@ class Sent:
     servos: np.ndarray  # 15 horn degrees actually sent, SERVO_NAMES order
     joints: np.ndarray  # the 15 interior angles those horns settle the hand at (PIP/DIP coupling applied)
     requested: np.ndarray | None = None  # the 15-angle command after the joint-limit clamp (None for send_servos)
+    retargeted: np.ndarray | None = None  # what the hand's retarget made of ``requested`` (None: no retarget)
     clamped_joints: tuple[str, ...] = ()
     clamped_servos: tuple[str, ...] = ()
 
@@ -95,6 +97,7 @@ class Sent:
         named = lambda values: None if values is None else dict(zip(JOINT_NAMES, map(float, values)))  # noqa: E731
         return {
             "requested": named(self.requested),
+            "retargeted": named(self.retargeted),
             "joints": named(self.joints),
             "servos": dict(zip(SERVO_NAMES, map(float, self.servos))),
             "clamped_joints": list(self.clamped_joints),
@@ -122,6 +125,8 @@ class Hand(ABC):
         self.calibration = calibration or load_calibration(self.default_device_id)
         self.servo_map = ServoMap(self.calibration)
         self.slew_deg_per_s = slew_deg_per_s
+        # Operator angles -> the angles this hand should take (e.g. twin.retarget.PinchRetarget); None: as given.
+        self.retarget: Callable[[np.ndarray], np.ndarray] | None = None
         self._slew_from: tuple[float, np.ndarray] | None = None  # (time, horns) the hand is known to hold
         self._connected = False
 
@@ -153,8 +158,11 @@ class Hand(ABC):
         requested = parse_command(command)
         joints = _limit_to_joint_range(requested, clamp)
         clamped_joints = tuple(name for name, a, b in zip(JOINT_NAMES, requested, joints) if a != b)
-        sent = self._send_horns(self.servo_map.unclamped_servo_angles(joints))
-        return dataclasses.replace(sent, requested=joints, clamped_joints=clamped_joints)
+        retargeted = None
+        if self.retarget is not None:
+            retargeted = _limit_to_joint_range(parse_command(self.retarget(joints)), True)
+        sent = self._send_horns(self.servo_map.unclamped_servo_angles(joints if retargeted is None else retargeted))
+        return dataclasses.replace(sent, requested=joints, retargeted=retargeted, clamped_joints=clamped_joints)
 
     def send_servos(self, horn_deg: Command) -> Sent:
         """Set the 15 horn angles directly (SERVO_NAMES order or by name), clamped to the calibration."""

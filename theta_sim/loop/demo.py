@@ -102,6 +102,7 @@ def run_demo(out: Path, tour: PoseSequence, predict, *, fps: float = 15.0, size:
     from theta_sim.loop.sources import SimSource
     from theta_sim.render.sheets import side_by_side
     from theta_sim.render.views import ThreeViewRenderer
+    from theta_sim.twin.retarget import PinchRetarget
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -110,6 +111,7 @@ def run_demo(out: Path, tour: PoseSequence, predict, *, fps: float = 15.0, size:
     writer = Mp4Writer(out / "demo.mp4", fps)
     with SimSource(tour, size=size, fps=fps) as source, SimHand() as hand, \
             ThreeViewRenderer(hand.model, *size) as twin_camera:
+        hand.retarget = PinchRetarget()  # as teleop's default: the operator's pinches close on the DexHand
         total = source.frames if frames is None else min(frames, source.frames)
         bar = None
         if progress:

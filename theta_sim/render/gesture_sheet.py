@@ -27,11 +27,16 @@ def pose_views(hand: SimHand, renderer: ThreeViewRenderer, angles, settle_s: flo
 
 def render_gesture_sheet(gestures: Sequence, path: str | Path, settle_s: float = DEFAULT_SETTLE_S,
                          progress: bool = True, hand: str = "dexhand", columns: int = COLUMNS) -> Path:
-    """Write a PNG with one captioned three-view tile per gesture, of the DexHand twin or the operator's hand."""
+    """Write a PNG with one captioned three-view tile per gesture, of the DexHand twin or the operator's hand.
+
+    The twin performs the gestures as ``theta-sim pose`` does, pinches retargeted for its thumb."""
+    from theta_sim.twin.retarget import PinchRetarget
+
     if hand == "operator":
         return _operator_sheet(gestures, path, progress, columns)
     tiles = []
     with SimHand() as hand, ThreeViewRenderer(hand.model, *TILE_RENDER_SIZE) as renderer:
+        hand.retarget = PinchRetarget()
         for gesture in tqdm(gestures, desc="posing and rendering gestures", unit="gesture", disable=not progress):
             views = {name: shrink(image, 0.5) for name, image in pose_views(hand, renderer, gesture.angles,
                                                                             settle_s).items()}
