@@ -115,3 +115,33 @@ def test_the_pinch_table_is_what_the_model_readme_says():
         assert round(tip_gap(data, fingers) * 1000) == int(table_gap), name
         found_mcp, found_outer, gap = nearest_thumb_pose(model, data, angles, fingers)
         assert (round(gap * 1000, 1), round(found_mcp), round(found_outer)) == (float(nearest), int(mcp), int(outer))
+
+
+def test_the_retargeting_table_is_what_the_model_readme_says():
+    import mujoco
+
+    from theta_sim.operator.contacts import PINCH_CONTACTS
+    from theta_sim.twin.model import HAND_XML
+    from theta_sim.twin.pinch import pose_kinematically, tip_gap
+    from theta_sim.twin.retarget import PinchRetarget
+
+    model = mujoco.MjModel.from_xml_path(str(HAND_XML))
+    data = mujoco.MjData(model)
+    retarget = PinchRetarget()
+    text = " ".join(DEXHAND_README.read_text().split())
+    rows = re.findall(r"\| ([A-Z][\w -]+?) \| (\d+) \| ([\d.]+) \| ([+-]\d+) \((\w+)\) \|", text)
+    assert {name for name, *_ in rows} == {e.name for e in retarget.examples}, rows
+    for name, table_gap, retargeted_gap, move, joint in rows:
+        angles, fingers = np.array(find_gesture(load_gestures(), name).angles), PINCH_CONTACTS[name]
+        pose_kinematically(model, data, angles)
+        assert round(tip_gap(data, fingers) * 1000) == int(table_gap), name
+        out = retarget(angles)
+        pose_kinematically(model, data, out)
+        assert round(tip_gap(data, fingers) * 1000, 1) == float(retargeted_gap), name
+        largest = int(np.argmax(np.abs(out - angles)))
+        assert (JOINT_NAMES[largest], round(out[largest] - angles[largest])) == (joint, int(move)), name
+    pinky = _sentence(r"the best fit leaves ([\d.]+) mm, with the thumb's PIP moved (\d+) deg")
+    (unreachable,) = retarget.unreachable
+    assert round(unreachable.gap_m * 1000, 1) == float(pinky.group(1))
+    moved = unreachable.dexhand_deg - unreachable.operator_deg
+    assert round(moved[JOINT_NAMES.index("thumb_pip")]) == int(pinky.group(2))

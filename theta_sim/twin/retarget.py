@@ -36,7 +36,7 @@ from theta_sim.actuation.servo_map import MODEL_JOINTS, cable_pulls_for, joint_l
 from theta_sim.joints import FINGERS, JOINT_NAMES, LEVELS, MAX_INTERIOR_DEG, MIN_INTERIOR_DEG
 
 FULL_WEIGHT_DEG = 6.0  # RMS distance (all 15 angles) from an example within which its whole move applies
-NO_WEIGHT_DEG = 10.0  # ... and beyond which none of it does: every other gesture of the table is 13 deg or more away
+NO_WEIGHT_DEG = 10.0  # ... and beyond which none: the table's gestures that do not touch are 20 deg or more away
 DEGREES_PER_MM = 20.0  # the fit's exchange rate: 1 mm of tip gap costs as much as 20 deg of change
 REACHABLE_GAP_M = 0.008  # an example whose fit leaves more than this is not retargeted (10 mm "meets", 2 mm margin)
 _STEP_DEG = 0.5  # finite-difference step of the fit's Jacobian
