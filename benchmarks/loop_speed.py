@@ -26,6 +26,7 @@ from theta_sim.loop.command import DEFAULT_TOUR  # noqa: E402
 from theta_sim.loop.sequence import gesture_sequence  # noqa: E402
 from theta_sim.loop.sources import SimSource  # noqa: E402
 from theta_sim.loop.teleop import STAGES, run_teleop  # noqa: E402
+from theta_sim.twin.retarget import PinchRetarget  # noqa: E402
 from theta_sim.perception.policy import DEFAULT_POLICY, Policy  # noqa: E402
 
 THREADS = 2
@@ -47,6 +48,7 @@ def main() -> None:
         return policy.predict(views).angles
 
     with SimSource(tour, size=(640, 480), fps=30.0) as source, create_hand("sim") as hand:
+        hand.retarget = PinchRetarget()  # as `theta-sim teleop` runs by default: the OK sign's pinch is fitted
         predict(source.read().views)  # warm-up: first calls allocate
         summary = run_teleop(source, predict, hand, max_frames=args.frames)
         render_ms = statistics.median(source.render_s) * 1000
@@ -62,6 +64,7 @@ def main() -> None:
     wall_without_render = summary.wall_s - sum(summary.stage_s["capture"])
     measured_hz = summary.frames / wall_without_render
     rows = "\n".join(f"| {stage} | {per_frame[stage]:.2f} |" for stage in STAGES)
+    fitted = sum(seconds > 0.002 for seconds in summary.stage_s["send"])
     verdict_rate = "met" if loop_hz >= 30 else "**not met**"
     verdict_latency = "met" if loop_ms <= 50 else "**not met**"
     body = f"""## Teleoperation loop: simulated rig -> shipped policy -> twin
@@ -69,7 +72,8 @@ def main() -> None:
 {machine_line(("mujoco", "onnxruntime", "numpy", "opencv-python-headless"))}
 
 {summary.frames} frames of a {len(DEFAULT_TOUR)}-gesture tour at 640x480, `{DEFAULT_POLICY}`, One Euro filter on,
-`SimHand` (one 1/30 s physics settle per frame, not counted: it stands for time passing). Medians per frame, ms:
+`SimHand` with pinch retargeting as `teleop` has it (one 1/30 s physics settle per frame, not counted: it stands for
+time passing). Medians per frame, ms:
 
 | stage | median ms |
 |---|---:|
@@ -84,6 +88,8 @@ out of the loop's figures below.
 - Baseline, `Policy.predict` alone on the same frames: {baseline_hz:.1f} Hz; the loop runs at
   {loop_hz / baseline_hz:.2f} x that.
 - Prediction error against the performed angles over the tour: MAE {summary.mae_deg:.2f} deg.
+- "send" includes the pinch retargeting, which fits only near a touching gesture (the tour's last, the OK sign):
+  {fitted} of the {summary.frames} frames took over 2 ms to send, the slowest {max(summary.stage_s["send"]) * 1000:.1f} ms.
 """
     print(f"wrote {write_section('loop', body, args.out)}")
 
