@@ -3,7 +3,7 @@ dataset's ground-truth masks, cut and stacked exactly as at inference.
 
 Usage: .venv/bin/python scripts/mask_ablation.py DATASET [--policy POLICY] [--max-samples N]
 Prints, for each kind of mask, the bin accuracy (argmax bins, as `theta-sim evaluate` counts it) and the MAE of the
-expected angles in degrees, overall and per joint.
+expected angles in degrees, overall and per joint: on all samples, on the jittered gestures and on the random poses.
 Tune on a validation set, not on a held-out test set.
 """
 
@@ -47,13 +47,19 @@ def main() -> None:
             predictions[kind].append(expected_angles(logits, policy.temperature))
             bins[kind].append(predicted_bins(logits))
     labels = np.array([record.angles for record in records])
+    # The issue's two targets are on two kinds of sample: jittered gestures, and random poses (gesture id 0).
+    ids = [record.gesture_id for record in records]
+    subsets = {"all": np.ones(len(records), bool), "gestures": np.array([i not in (0, None) for i in ids]),
+               "random poses": np.array([i == 0 for i in ids])}
     print(f"{policy.folder.name} on {args.data} ({len(records)} samples)")
     for kind, angles in predictions.items():
-        angles = np.array(angles)
-        error = np.abs(angles - labels).mean(axis=0)
-        accuracy = (np.array(bins[kind]) == angle_to_bin(labels)).mean()
-        print(f"{kind}: bin accuracy {accuracy:.4f}, MAE {error.mean():.2f} deg; per joint: "
-              + ", ".join(f"{name} {value:.1f}" for name, value in zip(JOINT_NAMES, error)))
+        for subset, chosen in subsets.items():
+            if not chosen.any():
+                continue
+            error = np.abs(np.array(angles)[chosen] - labels[chosen]).mean(axis=0)
+            accuracy = (np.array(bins[kind])[chosen] == angle_to_bin(labels[chosen])).mean()
+            print(f"{kind}, {subset} ({chosen.sum()}): bin accuracy {accuracy:.4f}, MAE {error.mean():.2f} deg; "
+                  "per joint: " + ", ".join(f"{name} {value:.1f}" for name, value in zip(JOINT_NAMES, error)))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,41 @@
+"""Put another segmenter into a policy folder, keeping its classifier, and say so in policy.json.
+
+Usage: .venv/bin/python scripts/swap_segmenter.py POLICY_DIR SEGMENTER_CHECKPOINT
+A classifier trained on its segmenter's masks (``--crop-masks``) learned that segmenter's mistakes, so a better
+segmenter does not make a better policy by itself: measure the swapped policy on a validation set
+(scripts/mask_ablation.py, ``theta-sim evaluate``) before keeping it. policy.json's ``segmenter`` entry records the
+new segmenter, and ``classifier.crop_masks_from`` which segmenter's masks the classifier was trained on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import theta_sim  # noqa: F401  (thread settings)
+from theta_sim.errors import ThetaSimError
+from theta_sim.files import write_atomic
+from theta_sim.perception.export import segmenter_source
+from theta_sim.perception.policy import POLICY_JSON, read_policy_json
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy", type=Path, help="the policy folder to change")
+    parser.add_argument("segmenter", type=Path, help="a segmenter checkpoint (checkpoint-segmenter.pt)")
+    args = parser.parse_args()
+    meta = read_policy_json(args.policy)
+    source = segmenter_source(args.segmenter)
+    if list(source.size) != list(meta["image_size"]):
+        raise ThetaSimError(f"{args.segmenter} runs at {source.size}, the policy's segmenter at {meta['image_size']}")
+    shutil.copyfile(source.onnx, args.policy / meta["files"]["segmenter"])
+    meta["classifier"].setdefault("crop_masks_from", dict(meta["segmenter"]))
+    meta["segmenter"] = dict(source.meta)
+    write_atomic(args.policy / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+    print(f"{args.policy}: segmenter replaced by {args.segmenter}")
+
+
+if __name__ == "__main__":
+    main()
