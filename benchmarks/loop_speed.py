@@ -65,6 +65,8 @@ def main() -> None:
     measured_hz = summary.frames / wall_without_render
     rows = "\n".join(f"| {stage} | {per_frame[stage]:.2f} |" for stage in STAGES)
     fitted = sum(seconds > 0.002 for seconds in summary.stage_s["send"])
+    fitted_line = (f"{fitted} of the {summary.frames} frames took over 2 ms to send" if fitted else
+                   f"these {summary.frames} frames end before it, so none paid for a fit")
     verdict_rate = "met" if loop_hz >= 30 else "**not met**"
     verdict_latency = "met" if loop_ms <= 50 else "**not met**"
     body = f"""## Teleoperation loop: simulated rig -> shipped policy -> twin
@@ -89,7 +91,7 @@ out of the loop's figures below.
   {loop_hz / baseline_hz:.2f} x that.
 - Prediction error against the performed angles over the tour: MAE {summary.mae_deg:.2f} deg.
 - "send" includes the pinch retargeting, which fits only near a touching gesture (the tour's last, the OK sign):
-  {fitted} of the {summary.frames} frames took over 2 ms to send, the slowest {max(summary.stage_s["send"]) * 1000:.1f} ms.
+  {fitted_line}, the slowest send took {max(summary.stage_s["send"]) * 1000:.1f} ms.
 """
     print(f"wrote {write_section('loop', body, args.out)}")
 

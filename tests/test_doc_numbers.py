@@ -60,8 +60,6 @@ def settled_with_contacts():
     return _settle_every_gesture(contacts=True)
 
 
-
-
 def test_the_fist_shortfall_is_what_the_model_readme_says(settled):
     found = _sentence(r'"Closed Fist" stops ([\d.]+) to ([\d.]+) deg short on the fingers and (-?[\d.]+) / (-?[\d.]+) / '
                       r'(-?[\d.]+) deg on the thumb')
@@ -88,7 +86,8 @@ def test_the_contacts_in_the_forty_gestures_are_what_the_model_readme_says(settl
     count, worst = int(found.group(1)), float(found.group(2))
     touching = [(command, reached) for command, reached, touches in settled_with_contacts.values() if touches]
     assert len(touching) == count
-    assert round(max(np.abs(reached - servo_map.reachable_deg(command)).max() for command, reached in touching), 1) == worst
+    shortfalls = [np.abs(reached - servo_map.reachable_deg(command)).max() for command, reached in touching]
+    assert round(max(shortfalls), 1) == worst
 
 
 def test_the_largest_coupling_error_is_what_the_model_readme_says():

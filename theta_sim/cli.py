@@ -107,28 +107,31 @@ def _print_pose_table(report, label: str) -> None:
     import numpy as np
 
     print(f"{label}: after {report.settled_s:g} s")
-    retargeted = report.sent.retargeted
-    if retargeted is not None and np.array_equal(retargeted, report.sent.requested):
-        retargeted = None  # nothing moved: no column for it
-    # The hand was asked for the retargeted angles where its retarget moved them: its error is against those.
-    asked = report.sent.requested if retargeted is None else retargeted
-    middle = "" if retargeted is None else f"{'retarget':>9}"
+    requested, retargeted = report.sent.requested, report.sent.retargeted
+    moved = retargeted is not None and not np.array_equal(retargeted, requested)
+    # Where the retarget moved the command, the hand was driven to its angles: show them, and the error against them.
+    asked = retargeted if moved else requested
     if report.reached is None:
-        print(f"{'joint':<12}{'command':>9}{middle}{'sent':>9}   (the hand does not report its pose)")
+        print(f"{'joint':<12}{'command':>9}{'sent':>9}   (the hand does not report its pose)")
         for name, commanded, sent in zip(JOINT_NAMES, report.command, asked):
-            print(f"{name:<12}{commanded:>9.1f}{'' if retargeted is None else f'{sent:>9.1f}'}{sent:>9.1f}")
-        return
-    print(f"{'joint':<12}{'command':>9}{middle}{'reached':>9}{'error':>8}")
-    for name, commanded, target, reached in zip(JOINT_NAMES, report.command, asked, report.reached):
-        print(f"{name:<12}{commanded:>9.1f}{'' if retargeted is None else f'{target:>9.1f}'}{reached:>9.1f}"
-              f"{reached - target:>+8.1f}")
+            print(f"{name:<12}{commanded:>9.1f}{sent:>9.1f}")
+    else:
+        column = f"{'retarget':>9}" if moved else ""
+        print(f"{'joint':<12}{'command':>9}{column}{'reached':>9}{'error':>8}")
+        for name, commanded, target, reached in zip(JOINT_NAMES, report.command, asked, report.reached):
+            middle = f"{target:>9.1f}" if moved else ""
+            print(f"{name:<12}{commanded:>9.1f}{middle}{reached:>9.1f}{reached - target:>+8.1f}")
     if report.sent.clamped_joints:
         print(f"clamped to [90, 180] deg: {', '.join(report.sent.clamped_joints)}")
     if report.touching:  # a digit stopped by another part of the hand is short of its command: say which
         print(f"touching: {', '.join(' - '.join(pair) for pair in report.touching)}")
     if report.tip_gap_m is not None:
-        note = "retargeted for the DexHand's thumb" if retargeted is not None else \
-            "the gesture's own thumb angles, a person's: --retarget pinch closes the pinches the DexHand can"
+        if moved:
+            note = "retargeted for the DexHand's thumb"
+        elif retargeted is not None:
+            note = "left as commanded: this pinch is out of the DexHand thumb's reach"
+        else:
+            note = "the gesture's own thumb angles, a person's: --retarget pinch closes the pinches the DexHand can"
         print(f"thumb tip to fingertip: {report.tip_gap_m * 1000:.1f} mm ({note}; assets/dexhand/README.md, step 6, "
               "says which pinches the DexHand's thumb can close)")
 

@@ -30,10 +30,10 @@ def render_gesture_sheet(gestures: Sequence, path: str | Path, settle_s: float =
     """Write a PNG with one captioned three-view tile per gesture, of the DexHand twin or the operator's hand.
 
     The twin performs the gestures as ``theta-sim pose`` does, pinches retargeted for its thumb."""
-    from theta_sim.twin.retarget import PinchRetarget
-
     if hand == "operator":
         return _operator_sheet(gestures, path, progress, columns)
+    from theta_sim.twin.retarget import PinchRetarget
+
     tiles = []
     with SimHand() as hand, ThreeViewRenderer(hand.model, *TILE_RENDER_SIZE) as renderer:
         hand.retarget = PinchRetarget()

@@ -10,8 +10,9 @@ them), so the touching gestures of the gesture table (``operator.contacts.PINCH_
 - **Near an example**, the thumb's and the touched fingers' angles are moved to where the twin's thumb tip meets
   the fingertip, and no further than that needs. The move is a damped least-squares fit over the twin's
   kinematics, in which 1 mm of gap weighs as much as ``DEGREES_PER_MM`` degrees of change.
-  - "Near" is the RMS difference over those digits' angles: the whole move up to ``FULL_WEIGHT_DEG``, which
-    covers the +-5 deg jitter of the gesture datasets; fading out (smoothstep) to nothing at ``NO_WEIGHT_DEG``.
+  - "Near" is the RMS difference over all 15 angles (over the moved digits alone, gestures that do not touch
+    come within 5 deg of one): the whole move up to ``FULL_WEIGHT_DEG``, which covers the +-5 deg jitter of the
+    gesture datasets; fading out (smoothstep) to nothing at ``NO_WEIGHT_DEG``.
   - Away from every example the command passes unchanged.
   - Where two examples overlap their moves are blended, so the output never jumps.
 - **Deterministic**: every fit starts from the example's own solution shifted by the command's offset from the
@@ -113,8 +114,9 @@ class PinchRetarget:
         move = np.zeros_like(angles)
         for example, weight in zip(self.examples, weights):
             if weight > 0.0:
-                start = example.dexhand_deg[example.digit_joints] + (angles - example.operator_deg)[example.digit_joints]
-                fitted, _ = self._fit(angles, example.digit_joints, example.fingers, [start])
+                joints = example.digit_joints
+                start = example.dexhand_deg[joints] + (angles - example.operator_deg)[joints]
+                fitted, _ = self._fit(angles, joints, example.fingers, [start])
                 move += weight * (fitted - angles)
         return np.clip(angles + move / max(1.0, float(weights.sum())), MIN_INTERIOR_DEG, MAX_INTERIOR_DEG)
 
@@ -129,7 +131,8 @@ class PinchRetarget:
         tips = self._data.site_xpos
         target = tips[self._tip_site[fingers[0]]] if len(fingers) == 1 else \
             np.mean([tips[self._tip_site[finger]] for finger in fingers], axis=0)
-        return np.concatenate([(tips[self._tip_site["thumb"]] - target) * 1000.0, (x - command[joints]) / DEGREES_PER_MM])
+        gap_mm = (tips[self._tip_site["thumb"]] - target) * 1000.0
+        return np.concatenate([gap_mm, (x - command[joints]) / DEGREES_PER_MM])
 
     def _fit(self, command, joints, fingers, starts) -> tuple[np.ndarray, float]:
         """Levenberg-Marquardt from each start, within [90, 180]; the best as 15 angles, and its gap (m)."""
