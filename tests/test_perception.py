@@ -258,7 +258,7 @@ def test_the_shipped_policy_loads_and_beats_chance_on_a_fresh_render(tmp_path):
     assert metrics["n_samples"] == 40
     print(f"shipped policy on 40 fresh 160x160 gestures: accuracy {metrics['accuracy']:.3f}, "
           f"MAE {metrics['mae_deg']:.2f} deg")
-    # A random bin scores 0.10 and answering 135 everywhere ~22.5 deg; the model card measured 0.76 and 4.7 deg on
+    # A random bin scores 0.10 and answering 135 everywhere ~22.5 deg; the model card measured 0.78 and 3.9 deg on
     # 120 held-out 224x224 gestures, so these bounds leave room for a smaller image and a small sample.
     assert metrics["accuracy"] > 0.55
     assert metrics["mae_deg"] < 8.0
