@@ -4,6 +4,10 @@ dataset's ground-truth masks, cut and stacked exactly as at inference.
 Usage: .venv/bin/python scripts/mask_ablation.py DATASET [--policy POLICY] [--max-samples N]
 Prints, for each kind of mask, the bin accuracy (argmax bins, as `theta-sim evaluate` counts it) and the MAE of the
 expected angles in degrees, overall and per joint: on all samples, on the jittered gestures and on the random poses.
+On the gestures it also prints how much of the +-5 deg jitter the predictions follow: the least-squares slope of
+predicted minus expected angle on true minus expected, where the expected angle is the middle of the gesture's
+jitter band (0: the gesture is recognised but the angle not measured; 1: the jitter is seen in full). The gestures
+come from the dataset's own gesture_angles.csv.
 Tune on a validation set, not on a held-out test set.
 """
 
@@ -16,6 +20,7 @@ import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
 from theta_sim.dataset.labels import load_labels
+from theta_sim.gestures import jitter_band, load_gestures
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.bins import expected_angles, predicted_bins
 from theta_sim.perception.policy import Policy, classifier_views
@@ -51,6 +56,8 @@ def main() -> None:
     ids = [record.gesture_id for record in records]
     subsets = {"all": np.ones(len(records), bool), "gestures": np.array([i not in (0, None) for i in ids]),
                "random poses": np.array([i == 0 for i in ids])}
+    gestures = load_gestures(args.data / "gesture_angles.csv") if subsets["gestures"].any() else ()
+    table = {gesture.gesture_id: np.array(gesture.angles) for gesture in gestures}
     print(f"{policy.folder.name} on {args.data} ({len(records)} samples)")
     for kind, angles in predictions.items():
         for subset, chosen in subsets.items():
@@ -60,6 +67,21 @@ def main() -> None:
             accuracy = (np.array(bins[kind])[chosen] == angle_to_bin(labels[chosen])).mean()
             print(f"{kind}, {subset} ({chosen.sum()}): bin accuracy {accuracy:.4f}, MAE {error.mean():.2f} deg; "
                   "per joint: " + ", ".join(f"{name} {value:.1f}" for name, value in zip(JOINT_NAMES, error)))
+        if subsets["gestures"].any():
+            chosen = subsets["gestures"]
+            centre = np.array([np.mean(jitter_band(table[i]), axis=0) for i in np.array(ids, dtype=object)[chosen]])
+            predicted, truth = np.array(angles)[chosen], labels[chosen]
+            by_joint = {level: [JOINT_NAMES.index(name) for name in JOINT_NAMES if name.endswith(level)]
+                        for level in ("mcp", "pip", "dip")}
+            print(f"{kind}, gestures: follows {jitter_followed(predicted, truth, centre):.2f} of the jitter ("
+                  + ", ".join(f"{level.upper()}s {jitter_followed(predicted[:, j], truth[:, j], centre[:, j]):.2f}"
+                              for level, j in by_joint.items()) + ")")
+
+
+def jitter_followed(predicted: np.ndarray, truth: np.ndarray, centre: np.ndarray) -> float:
+    """Least-squares slope through the origin of (predicted - centre) on (truth - centre), over all joints."""
+    jitter = (truth - centre).ravel()
+    return float(np.dot((predicted - centre).ravel(), jitter) / np.dot(jitter, jitter))
 
 
 if __name__ == "__main__":

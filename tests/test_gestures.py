@@ -14,6 +14,7 @@ from theta_sim.gestures import (
     Gesture,
     find_gesture,
     jitter_angles,
+    jitter_band,
     load_gestures,
 )
 from theta_sim.joints import FINGERS, JOINT_NAMES, bin_edges_deg, joint_index
@@ -315,6 +316,13 @@ def test_jitter_is_one_sided_at_the_limits() -> None:
     # Uniform over what is left of the band, not piled up on the limit as a clip would do.
     assert np.mean(fist == 90.0) < 0.01 and abs(fist.mean() - 92.5) < 0.3
     assert np.mean(palm == 180.0) < 0.01 and abs(palm.mean() - 177.5) < 0.3
+
+
+def test_jitter_band_is_where_the_jitter_draws_from() -> None:
+    low, high = jitter_band([90.0, 135.0, 178.0])
+    assert low.tolist() == [90.0, 130.0, 173.0] and high.tolist() == [95.0, 140.0, 180.0]
+    out = jitter_angles(np.tile([90.0, 135.0, 178.0], (500, 1)), np.random.default_rng(3))
+    assert np.all(out >= low) and np.all(out <= high)
 
 
 def test_jitter_is_reproducible_with_a_seed(shipped: tuple[Gesture, ...]) -> None:

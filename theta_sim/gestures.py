@@ -183,8 +183,21 @@ def find_gesture(gestures: Iterable[Gesture], name: str) -> Gesture:
     raise CommandError(f"unknown gesture {name!r}; valid gestures: {valid}")
 
 
+# The paper's capture jitter (Sec. III-B): each angle of a recorded gesture within +-5 deg of the table's.
+JITTER_DEG = 5.0
+
+
+def jitter_band(
+    angles: Sequence[float] | np.ndarray, amplitude_deg: float = JITTER_DEG
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``jitter_angles`` draws each angle from: [angle - amplitude, angle + amplitude], cut to [90, 180]."""
+    values = np.asarray(angles, dtype=float)
+    return (np.clip(values - amplitude_deg, MIN_INTERIOR_DEG, MAX_INTERIOR_DEG),
+            np.clip(values + amplitude_deg, MIN_INTERIOR_DEG, MAX_INTERIOR_DEG))
+
+
 def jitter_angles(
-    angles: Sequence[float] | np.ndarray, rng: np.random.Generator, amplitude_deg: float = 5.0
+    angles: Sequence[float] | np.ndarray, rng: np.random.Generator, amplitude_deg: float = JITTER_DEG
 ) -> np.ndarray:
     """The paper's capture jitter: add uniform noise in [-amplitude, +amplitude] degrees to every angle.
 
@@ -197,6 +210,4 @@ def jitter_angles(
         raise CommandError(f"jitter amplitude must be a finite number >= 0 degrees, got {amplitude_deg!r}")
     if not np.all(np.isfinite(values)):
         raise CommandError("cannot jitter angles that contain NaN or infinity")
-    low = np.clip(values - amplitude_deg, MIN_INTERIOR_DEG, MAX_INTERIOR_DEG)
-    high = np.clip(values + amplitude_deg, MIN_INTERIOR_DEG, MAX_INTERIOR_DEG)
-    return rng.uniform(low, high)
+    return rng.uniform(*jitter_band(values, amplitude_deg))
