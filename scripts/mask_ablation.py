@@ -1,14 +1,18 @@
 """How much of a policy's error is the segmenter's? Its classifier on a dataset, fed with its own masks and with the
 dataset's ground-truth masks, cut and stacked exactly as at inference.
 
-Usage: .venv/bin/python scripts/mask_ablation.py DATASET [--policy POLICY] [--max-samples N]
+Usage: .venv/bin/python scripts/mask_ablation.py DATASET [--policy POLICY] [--max-samples N] [--every K]
+                                                 [--split training|validation]
 Prints, for each kind of mask, the bin accuracy (argmax bins, as `theta-sim evaluate` counts it) and the MAE of the
 expected angles in degrees, overall and per joint: on all samples, on the jittered gestures and on the random poses.
 On the gestures it also prints how much of the +-5 deg jitter the predictions follow: the least-squares slope of
 predicted minus expected angle on true minus expected, where the expected angle is the middle of the gesture's
 jitter band (0: the gesture is recognised but the angle not measured; 1: the jitter is seen in full). The gestures
 come from the dataset's own gesture_angles.csv.
-Tune on a validation set, not on a held-out test set.
+Tune on a validation set, not on a held-out test set. On a training root, --split training measures how well the
+classifier fits the samples it learned from (against --split validation, the samples `theta-sim train` held out of
+that root): fitting the jitter there but not on new samples points at too little data, missing it on both at too
+little resolution or capacity.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from theta_sim.gestures import jitter_band, load_gestures
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.bins import expected_angles, predicted_bins
 from theta_sim.perception.policy import Policy, classifier_views
+from theta_sim.perception.train import is_validation
 from theta_sim.perception.views import stack_views
 from theta_sim.twin.cameras import CAMERA_NAMES
 
@@ -35,9 +40,15 @@ def main() -> None:
     parser.add_argument("data", type=Path)
     parser.add_argument("--policy", help="policy name or folder (default: the shipped one)")
     parser.add_argument("--max-samples", type=int)
+    parser.add_argument("--every", type=int, default=1, metavar="K", help="only every K-th sample (after --split)")
+    parser.add_argument("--split", choices=("training", "validation"),
+                        help="only the samples `theta-sim train` trains on, or holds out for validation, in this root")
     args = parser.parse_args()
     policy = Policy(args.policy)
-    records = load_labels(args.data).records[: args.max_samples]
+    records = load_labels(args.data).records
+    if args.split:
+        records = [r for r in records if is_validation(r.sample_id, args.data) == (args.split == "validation")]
+    records = records[:: args.every][: args.max_samples]
     predictions: dict[str, list[np.ndarray]] = {"own masks": [], "ground-truth masks": []}
     bins: dict[str, list[np.ndarray]] = {kind: [] for kind in predictions}
     for record in records:

@@ -86,7 +86,8 @@ class History:
     epochs: list[dict] = field(default_factory=list)
 
 
-def _is_validation(sample_id: str, root: Path) -> bool:
+def is_validation(sample_id: str, root: Path) -> bool:
+    """Whether a sample of ``root`` is in the validation split: by a hash of the root's name and the sample's id."""
     digest = hashlib.sha256(f"{root.name}/{sample_id}".encode()).digest()
     return digest[0] % VALIDATION_EVERY == 0
 
@@ -107,7 +108,7 @@ def load_arrays(roots: list[Path], size: tuple[int, int], max_samples: int | Non
         views[i] = (item["image"].numpy() * 255 + 0.5).astype(np.uint8)
         masks[i] = item["mask"].numpy().astype(np.uint8)
         angles[i] = item["angles"].numpy()
-        validation[i] = _is_validation(item["sample_id"], dataset.samples[i].root)
+        validation[i] = is_validation(item["sample_id"], dataset.samples[i].root)
     return views, masks, angles, validation
 
 
@@ -178,7 +179,7 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
         for record in load_labels(root).records:
             tasks.append((root, record.views, record.masks, crop))
             angles.append(record.angles)
-            validation.append(_is_validation(record.sample_id, root))
+            validation.append(is_validation(record.sample_id, root))
     count = len(tasks) if config.max_samples is None else min(len(tasks), config.max_samples)
     angles, validation = np.array(angles[:count], np.float32), np.array(validation[:count], bool)
     cached = None
