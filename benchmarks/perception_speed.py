@@ -112,12 +112,13 @@ def main() -> None:
     shipped = (size, (crop["size"],) * 2 if crop else size, meta["classifier"]["width_mult"],
                meta["segmenter"]["arch"], crop)
     configurations = {"shipped": shipped, "paper-faithful": ((224, 224), (224, 224), 1.0, "deeplabv3", None)}
-    rows = []
+    rows, speedups = [], {}
     for label, (size, classifier_size, width, segmenter, crop) in configurations.items():
         t = stage_latencies(size, classifier_size, width, segmenter, crop, args.repeats)
         torch_total = t["segmenter_torch"] + t["hsv"] + t["crop"] + t["classifier_torch"]
         onnx_total = t["segmenter_onnx"] + t["hsv"] + t["crop"] + t["classifier_onnx"]
         models_torch, models_onnx = t["segmenter_torch"] + t["classifier_torch"], t["segmenter_onnx"] + t["classifier_onnx"]
+        speedups[label] = (torch_total / onnx_total, models_torch / models_onnx)
         cut = f", hand crop {classifier_size[0]}x{classifier_size[1]}" if crop else ""
         rows.append(f"| {label}: {size[0]}x{size[1]}{cut}, MobileNetV2 x{width:g}, {segmenter} | "
                     f"{t['segmenter_torch']:.1f} | {t['segmenter_onnx']:.1f} | {t['hsv']:.2f} | {t['crop']:.2f} | "
@@ -125,6 +126,8 @@ def main() -> None:
                     f"{1000 / onnx_total:.1f} | {torch_total / onnx_total:.1f} | {models_torch / models_onnx:.1f} |")
     hz, policy_size = end_to_end_hz(args.repeats)
     verdict = "met" if hz >= 30 else "**not met**"
+    stages, networks = speedups["shipped"]
+    onnx_verdict = "met" if stages >= 4 else "**not met**"
     body = f"""## Perception: latency at batch 1, {THREADS} CPU threads
 
 {machine_line(("torch", "torchvision", "onnxruntime", "numpy", "opencv-python-headless"))}
@@ -142,7 +145,8 @@ End to end, the shipped policy `{DEFAULT_POLICY}` (`Policy.predict`: three rende
 resized to
 {policy_size[0]}x{policy_size[1]}, segmented, masked, cut around the hand where the policy crops, stacked, classified,
 expected angles): **{hz:.1f} Hz**; target
-30 Hz: {verdict}.
+30 Hz: {verdict}. ONNX over torch eager, shipped configuration: {stages:.1f}x for the stages summed ({networks:.1f}x for
+the networks alone); target 4x: {onnx_verdict}.
 """
     print(f"wrote {write_section('perception', body, args.out)}")
 
