@@ -44,6 +44,8 @@ def main() -> None:
     parser.add_argument("--split", choices=("training", "validation"),
                         help="only the samples `theta-sim train` trains on, or holds out for validation, in this root")
     args = parser.parse_args()
+    if args.every < 1:
+        parser.error(f"--every takes a whole number of at least 1 (one sample in K), not {args.every}")
     policy = Policy(args.policy)
     records = load_labels(args.data).records
     if args.split:
