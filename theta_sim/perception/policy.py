@@ -112,14 +112,13 @@ class HandSegmenter:
         self.width, self.height = size
         self.hsv_band = hsv_band
 
-    def _resize(self, image: np.ndarray) -> np.ndarray:
+    def resize(self, image: np.ndarray) -> np.ndarray:
+        """A view of any size at the segmenter's size, as segment_views resizes it."""
         # A 640x480 view is halved exactly first, so it takes the path a 320x240 training render took.
         return shrink_to(image, self.width, self.height)
 
-    def segment(self, images: list[np.ndarray]) -> list[np.ndarray]:
-        """Hand masks (bool, segmenter size) of RGB images already at the segmenter's size, batched in one run."""
-        import cv2
-
+    def network_input(self, images: list[np.ndarray]) -> np.ndarray:
+        """The (batch, 3, H, W) float32 feed of the segmenter network for RGB images already at its size."""
         # (x / 255 - mean) / std as one multiply-add per pixel, one colour plane at a time straight into the
         # (batch, 3, H, W) layout: four times faster than transposing the whole batch first
         height, width = images[0].shape[:2]
@@ -128,7 +127,13 @@ class HandSegmenter:
             for channel in range(3):
                 np.multiply(image[:, :, channel], _NORMALISE_SCALE[channel], out=batch[i, channel])
                 batch[i, channel] += _NORMALISE_OFFSET[channel]
-        logits = self.session.run(None, {"image": batch})[0]
+        return batch
+
+    def segment(self, images: list[np.ndarray]) -> list[np.ndarray]:
+        """Hand masks (bool, segmenter size) of RGB images already at the segmenter's size, batched in one run."""
+        import cv2
+
+        logits = self.session.run(None, {"image": self.network_input(images)})[0]
         # softmax over the two classes, thresholded: p(hand) > t exactly where logit(hand) - logit(background)
         # exceeds log(t / (1 - t)), so no exponential is needed
         margin = logits[:, 1] - logits[:, 0]
@@ -146,7 +151,7 @@ class HandSegmenter:
         if not set(CAMERA_NAMES) <= set(views):
             raise ThetaSimError(f"predict needs the views {', '.join(CAMERA_NAMES)}, got {sorted(views)}")
         originals = [_checked_view(name, views[name]) for name in CAMERA_NAMES]
-        images = [self._resize(view) for view in originals]
+        images = [self.resize(view) for view in originals]
         masks = self.segment(images)
         if self.hsv_band is not None:
             masks = [mask & self.hsv_band.mask(image) for mask, image in zip(masks, images)]
