@@ -196,6 +196,57 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
     assert "cosine schedule fixes --epochs" in capsys.readouterr().err
 
 
+def test_keypoint_targets_are_each_samples_keypoints_relative_to_its_wrist(tiny_data, tmp_path):
+    import csv
+
+    from theta_sim.perception.train import keypoint_targets
+
+    with open(tiny_data / "keypoints.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    targets = keypoint_targets([tiny_data, tiny_data], len(rows) + 3)  # the second root's first 3 follow
+    assert targets.shape == (len(rows) + 3, 20, 3)
+    for index, row in ((5, rows[5]), (len(rows) + 2, rows[2])):
+        wrist = np.array([float(row[f"wrist_{axis}"]) for axis in "xyz"])
+        tip = np.array([float(row[f"pinky_tip_{axis}"]) for axis in "xyz"])  # the last keypoint
+        assert np.allclose(targets[index, -1], (tip - wrist) / 0.1, atol=1e-5)
+    bare = tmp_path / "no-keypoints"
+    shutil.copytree(tiny_data, bare)
+    (bare / "keypoints.csv").unlink()
+    with pytest.raises(ThetaSimError, match="keypoints.csv.*only operator-hand renders"):
+        keypoint_targets([bare], 4)
+
+
+def test_the_keypoint_read_out_learns_and_stays_out_of_the_policy(tiny_data, tiny_policy, tmp_path):
+    torch.manual_seed(0)
+    model = AngleClassifier(0.35, keypoints=20)
+    views, targets = torch.rand(8, 9, 48, 48), torch.rand(8, 20, 3)
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+    errors = []
+    for _ in range(30):
+        logits, points = model(views, with_keypoints=True)
+        loss = torch.nn.functional.smooth_l1_loss(points, targets)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        errors.append(loss.item())
+    assert logits.shape == (8, 15, 10) and errors[-1] < errors[0] / 2
+    with pytest.raises(ThetaSimError, match="without a keypoint read-out"):
+        AngleClassifier(0.35)(views, with_keypoints=True)
+    import onnxruntime as ort
+
+    from theta_sim.perception.policy import Policy
+
+    out = tmp_path / "keypoints"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "24",
+                 "--crop-masks", str(tiny_policy), "--epochs", "1", "--batch", "8", "--width", "0.35",
+                 "--keypoint-loss", "1", "--quiet"]) == 0
+    assert "val_keypoint_mm" in json.loads((out / "metrics-classifier.json").read_text())[-1]
+    assert "keypoints.weight" in torch.load(out / "checkpoint-classifier.pt", weights_only=False)["model"]
+    outputs = ort.InferenceSession(str(out / "classifier.onnx")).get_outputs()
+    assert [o.name for o in outputs] == ["logits"]  # the read-out is not exported
+    Policy(out)
+
+
 def test_both_models_with_a_crop_train_the_classifier_on_the_new_segmenters_masks(tiny_data, tmp_path):
     out = tmp_path / "both"
     assert main(["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--crop", "24",

@@ -256,7 +256,8 @@ def cmd_train(args) -> None:
     arrays = None
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
-                           "angle_loss": args.angle_loss, "fusion": args.fusion} if model == "classifier" else {}
+                           "angle_loss": args.angle_loss, "fusion": args.fusion,
+                           "keypoint_loss": args.keypoint_loss} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -569,6 +570,11 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--angle-loss", type=float, default=0.0, metavar="W",
                           help="classifier: add W x the expected angle's L1 error in bin widths to the focal loss "
                                "(default %(default)s: the paper's loss alone)")
+    training.add_argument("--keypoint-loss", type=float, default=0.0, metavar="W",
+                          help="classifier: add W x the error of a read-out of the hand's 3-D keypoints (relative "
+                               "to the wrist, from each root's keypoints.csv) from the classifier's features, so "
+                               "they must also say where each finger is; training only, the policy is unchanged "
+                               "(beyond the paper; default %(default)s: off)")
     training.add_argument("--augment", action="store_true",
                           help="classifier: scale and shift each input by a few per cent at random")
     training.add_argument("--fusion", choices=("stack", "views"), default="stack",

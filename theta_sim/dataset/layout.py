@@ -15,6 +15,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import JOINT_NAMES
 from theta_sim.operator.layout import KEYPOINT_NAMES
@@ -101,6 +102,32 @@ def read_label_dicts(path: Path) -> list[dict[str, str]]:
     """Rows of a labels.csv as dicts keyed by column (no validation: see theta_sim.dataset.check)."""
     with open(path, newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float], ...]]:
+    """Each sample's 21 keypoints in the rig frame (metres, KEYPOINT_NAMES order) from ``root``'s keypoints.csv,
+    by sample id. A missing file, a foreign header or a cell that is not a number is one clear error."""
+    path = Path(root) / KEYPOINTS_CSV
+    try:
+        with open(path, newline="") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            rows = [cells for cells in reader if cells]
+    except OSError as error:
+        raise ThetaSimError(f"{path}: cannot read the keypoints ({error.strerror}); only operator-hand renders "
+                            f"have them") from None
+    if header is None or tuple(header) != KEYPOINT_COLUMNS:
+        raise ThetaSimError(f"{path}: the header is not the keypoint columns of docs/dataset.md")
+    points = {}
+    for line, cells in enumerate(rows, start=2):
+        try:
+            values = [float(cell) for cell in cells[1:1 + len(KEYPOINT_3D_COLUMNS)]]
+        except ValueError:
+            raise ThetaSimError(f"{path} line {line}: a 3-D keypoint cell is not a number") from None
+        if len(values) != len(KEYPOINT_3D_COLUMNS):
+            raise ThetaSimError(f"{path} line {line}: {len(cells)} cells, the header has {len(header)}")
+        points[cells[0]] = tuple(tuple(values[i:i + 3]) for i in range(0, len(values), 3))
+    return points
 
 
 def write_manifest(path: Path, manifest: dict) -> Path:

@@ -39,9 +39,13 @@ class AngleClassifier(nn.Module):
     - ``views``: one shared 3-channel MobileNetV2 runs on each view, and the three pooled feature vectors are
       concatenated before the linear layer, so every view keeps its own features up to the end. The input is the
       same 9-channel tensor either way, so the policy's interface does not change.
+
+    ``keypoints`` > 0 adds, for training only, a read-out of that many 3-D hand keypoints from the pooled features
+    (beyond the paper: TrainConfig.keypoint_loss).
     """
 
-    def __init__(self, width_mult: float = 1.0, dropout: float = 0.2, fusion: str = "stack") -> None:
+    def __init__(self, width_mult: float = 1.0, dropout: float = 0.2, fusion: str = "stack",
+                 keypoints: int = 0) -> None:
         super().__init__()
         from torchvision.models import mobilenet_v2
 
@@ -57,14 +61,25 @@ class AngleClassifier(nn.Module):
             views = VIEW_CHANNELS // 3
             net.classifier[-1] = nn.Linear(views * net.last_channel, NUM_JOINTS * NUM_BINS)
         self.net = net
+        # training only: a linear read-out of the same pooled features, so the features must also place the hand's
+        # keypoints; inference (and the ONNX export) never runs it
+        self.keypoints = nn.Linear(net.classifier[-1].in_features, 3 * keypoints) if keypoints else None
 
-    def forward(self, views: torch.Tensor) -> torch.Tensor:
+    def forward(self, views: torch.Tensor, with_keypoints: bool = False):
+        """(batch, 15, 10) bin logits; with ``with_keypoints`` also the (batch, keypoints, 3) read-out (DDP needs
+        both from one forward call)."""
         batch = views.shape[0]
         if self.fusion == "stack":
-            return self.net(views).view(batch, NUM_JOINTS, NUM_BINS)
-        features = self.net.features(views.reshape(batch * 3, 3, views.shape[2], views.shape[3]))
-        pooled = nn.functional.adaptive_avg_pool2d(features, 1).reshape(batch, -1)  # the 3 views side by side
-        return self.net.classifier(pooled).view(batch, NUM_JOINTS, NUM_BINS)
+            pooled = nn.functional.adaptive_avg_pool2d(self.net.features(views), 1).flatten(1)
+        else:
+            features = self.net.features(views.reshape(batch * 3, 3, views.shape[2], views.shape[3]))
+            pooled = nn.functional.adaptive_avg_pool2d(features, 1).reshape(batch, -1)  # the 3 views side by side
+        logits = self.net.classifier(pooled).view(batch, NUM_JOINTS, NUM_BINS)
+        if not with_keypoints:
+            return logits
+        if self.keypoints is None:
+            raise ThetaSimError("this classifier was built without a keypoint read-out")
+        return logits, self.keypoints(pooled).view(batch, -1, 3)
 
 
 class Segmenter(nn.Module):

@@ -39,6 +39,8 @@ from theta_sim.twin.cameras import CAMERA_NAMES
 MODELS = ("classifier", "segmenter")
 SCHEDULES = ("constant", "cosine")
 VALIDATION_EVERY = 10  # one sample in ten, by id hash, is the validation split
+KEYPOINT_UNIT_M = 0.1  # keypoint targets in tenths of a metre: a hand's keypoints then span about 2 units
+KEYPOINT_BETA = 0.05  # smooth L1 turns quadratic within 5 mm (in KEYPOINT_UNIT_M)
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class TrainConfig:
     angle_loss: float = 0.0  # weight of the expected-angle L1 term (in bin widths) added to the focal loss
     augment: bool = False  # classifier: random scale and shift of each input, a few per cent
     fusion: str = "stack"  # classifier: where the views meet (models.FUSIONS; stack = the paper's 9-channel input)
+    keypoint_loss: float = 0.0  # classifier: weight of the auxiliary term placing the hand's 3-D keypoints (beyond
+    # the paper; needs each root's keypoints.csv, which operator-hand renders have)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -69,8 +73,9 @@ class TrainConfig:
             raise ThetaSimError("epochs and batch must be >= 1 and lr > 0")
         if self.schedule not in SCHEDULES:
             raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
-        if self.angle_loss < 0:
-            raise ThetaSimError(f"angle_loss must be >= 0, not {self.angle_loss}")
+        if self.angle_loss < 0 or self.keypoint_loss < 0:
+            raise ThetaSimError(f"angle_loss and keypoint_loss must be >= 0, not {self.angle_loss}, "
+                                f"{self.keypoint_loss}")
         if self.crop_masks is not None and self.crop_size is None:
             raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
 
@@ -206,9 +211,37 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
     return views, None, angles, validation
 
 
+def keypoint_targets(roots: list[Path], count: int) -> np.ndarray:
+    """(count, 20, 3) float32: the first ``count`` samples' keypoints (all but the wrist) relative to the wrist, in
+    the rig frame and KEYPOINT_UNIT_M, in the order load_arrays and load_crop_arrays read the samples. Relative to
+    the wrist, they say how the hand is bent and turned, not where it stands in the rig."""
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.dataset.layout import KEYPOINTS_CSV, read_keypoints_rig
+    from theta_sim.operator.layout import KEYPOINT_NAMES
+
+    wrist = KEYPOINT_NAMES.index("wrist")
+    others = [i for i in range(len(KEYPOINT_NAMES)) if i != wrist]
+    targets = []
+    for root in map(Path, roots):
+        if len(targets) == count:
+            break
+        points = read_keypoints_rig(root)
+        for record in load_labels(root).records[:count - len(targets)]:
+            if record.sample_id not in points:
+                raise ThetaSimError(f"{root / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
+            hand = np.asarray(points[record.sample_id], np.float32)
+            targets.append((hand[others] - hand[wrist]) / KEYPOINT_UNIT_M)
+    return np.stack(targets)
+
+
 def build_model(config: TrainConfig) -> nn.Module:
     """The untrained network a config describes (training and export build it the same way)."""
-    return AngleClassifier(config.width_mult, fusion=config.fusion) if config.model == "classifier" else Segmenter(config.segmenter)
+    if config.model == "segmenter":
+        return Segmenter(config.segmenter)
+    from theta_sim.operator.layout import KEYPOINT_NAMES
+
+    return AngleClassifier(config.width_mult, fusion=config.fusion,
+                           keypoints=len(KEYPOINT_NAMES) - 1 if config.keypoint_loss else 0)
 
 
 def _build(config: TrainConfig) -> nn.Module:
@@ -279,6 +312,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
         arrays = load_crop_arrays(roots, config, progress and rank == 0, cache=out) if config.crop_size else \
             load_arrays(roots, config.size, config.max_samples, progress and rank == 0)
     views, masks, angles, validation = arrays
+    keypoints = torch.from_numpy(keypoint_targets(roots, len(angles))) if config.keypoint_loss else None
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
@@ -320,13 +354,13 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
                 group["lr"] = _learning_rate(config, epoch * steps_per_epoch + step, steps_per_epoch)
             if len(chosen) == 0:
                 continue
-            loss = _loss(model, config, views, masks, bins, angle_targets, weights, chosen, generator)
+            loss = _loss(model, config, views, masks, bins, angle_targets, keypoints, weights, chosen, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             losses.append(loss.item())
         metrics = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "seconds": round(time.time() - began, 1),
-                   **_validate(model, config, views, masks, angles, bins, weights, val_index)}
+                   **_validate(model, config, views, masks, angles, bins, weights, val_index, keypoints)}
         history.epochs.append(metrics)
         if rank == 0:
             _save(out, checkpoint_path, model, optimiser, config, history, epoch + 1)
@@ -363,34 +397,42 @@ def _masks_of(masks, chosen):
     return None if masks is None else torch.from_numpy(masks[chosen])
 
 
-def _loss(model, config, views, masks, bins, angle_targets, weights, chosen, generator) -> torch.Tensor:
+def _loss(model, config, views, masks, bins, angle_targets, keypoints, weights, chosen, generator) -> torch.Tensor:
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     if config.model == "classifier":
         batch = _classifier_batch(batch_views, batch_masks)
-        if config.augment:
+        if config.augment:  # scaling and shifting the crops moves no keypoint relative to the wrist
             batch = _augment(batch, generator)
-        logits = model(batch)
+        logits, points = model(batch, with_keypoints=True) if config.keypoint_loss else (model(batch), None)
         loss = focal_loss(logits, bins[chosen], weights)
         if config.angle_loss:
             loss = loss + config.angle_loss * expected_angle_loss(logits, angle_targets[chosen], TEMPERATURE)
+        if config.keypoint_loss:
+            loss = loss + config.keypoint_loss * nn.functional.smooth_l1_loss(points, keypoints[chosen],
+                                                                              beta=KEYPOINT_BETA)
         return loss
     images, targets = _segmenter_batch(batch_views, batch_masks)
     return nn.functional.cross_entropy(model(images), targets)
 
 
 @torch.no_grad()
-def _validate(model, config, views, masks, angles, bins, weights, val_index) -> dict:
+def _validate(model, config, views, masks, angles, bins, weights, val_index, keypoints=None) -> dict:
     from theta_sim.perception.bins import expected_angles
 
     if len(val_index) == 0:
         return {}
     model.eval()
-    losses, predictions, intersections, unions = [], [], 0, 0
+    losses, predictions, intersections, unions, keypoint_errors = [], [], 0, 0, []
     for first in range(0, len(val_index), config.batch):
         chosen = val_index[first:first + config.batch]
         batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
         if config.model == "classifier":
-            logits = model(_classifier_batch(batch_views, batch_masks))
+            batch = _classifier_batch(batch_views, batch_masks)
+            if keypoints is None:
+                logits = model(batch)
+            else:
+                logits, points = model(batch, with_keypoints=True)
+                keypoint_errors.append((points - keypoints[chosen]).norm(dim=-1).flatten())
             losses.append(float(focal_loss(logits, bins[chosen], weights)))
             predictions.append(logits.numpy())
         else:
@@ -405,6 +447,8 @@ def _validate(model, config, views, masks, angles, bins, weights, val_index) -> 
         logits = np.concatenate(predictions)
         result["val_accuracy"] = float(np.mean(logits.argmax(-1) == bins[val_index].numpy()))
         result["val_mae_deg"] = float(np.mean(np.abs(expected_angles(logits) - angles[val_index])))
+        if keypoint_errors:  # mean distance of a predicted keypoint from its true place
+            result["val_keypoint_mm"] = float(torch.cat(keypoint_errors).mean()) * KEYPOINT_UNIT_M * 1000
     else:
         result["val_iou"] = intersections / max(unions, 1)
     return result
