@@ -214,6 +214,9 @@ def test_keypoint_targets_are_each_samples_keypoints_relative_to_its_wrist(tiny_
     (bare / "keypoints.csv").unlink()
     with pytest.raises(ThetaSimError, match="keypoints.csv.*only operator-hand renders"):
         keypoint_targets([bare], 4)
+    # training asks for them before it reads any view, so it fails at once, not after the views are loaded
+    assert main(["train", "--data", str(bare), "--out", str(tmp_path / "refused"), "--model", "classifier",
+                 "--size", "48x48", "--keypoint-loss", "1", "--quiet"]) == 2
 
 
 def test_the_keypoint_read_out_learns_and_stays_out_of_the_policy(tiny_data, tiny_policy, tmp_path):

@@ -253,6 +253,10 @@ def cmd_train(args) -> None:
         crop_masks = args.crop_masks if Path(args.crop_masks).is_file() else str(resolve_policy(args.crop_masks))
     elif args.crop and args.model == "both":
         crop_masks = str(args.out / "checkpoint-segmenter.pt")
+    if args.keypoint_loss and "classifier" in models:
+        from theta_sim.perception.train import keypoint_targets
+
+        keypoint_targets(args.data, args.max_samples)  # a root without keypoints fails now, before views load
     arrays = None
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,

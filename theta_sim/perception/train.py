@@ -211,8 +211,8 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
     return views, None, angles, validation
 
 
-def keypoint_targets(roots: list[Path], count: int) -> np.ndarray:
-    """(count, 20, 3) float32: the first ``count`` samples' keypoints (all but the wrist) relative to the wrist, in
+def keypoint_targets(roots: list[Path], count: int | None = None) -> np.ndarray:
+    """(count, 20, 3) float32: the first ``count`` samples' (None: all) keypoints (all but the wrist) relative to the wrist, in
     the rig frame and KEYPOINT_UNIT_M, in the order load_arrays and load_crop_arrays read the samples. Relative to
     the wrist, they say how the hand is bent and turned, not where it stands in the rig."""
     from theta_sim.dataset.labels import load_labels
@@ -223,10 +223,11 @@ def keypoint_targets(roots: list[Path], count: int) -> np.ndarray:
     others = [i for i in range(len(KEYPOINT_NAMES)) if i != wrist]
     targets = []
     for root in map(Path, roots):
-        if len(targets) == count:
+        remaining = None if count is None else count - len(targets)  # a slice to None keeps all
+        if remaining == 0:
             break
         points = read_keypoints_rig(root)
-        for record in load_labels(root).records[:count - len(targets)]:
+        for record in load_labels(root).records[:remaining]:
             if record.sample_id not in points:
                 raise ThetaSimError(f"{root / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
             hand = np.asarray(points[record.sample_id], np.float32)
@@ -308,11 +309,14 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     checkpoint_path = out / f"checkpoint-{config.model}.pt"
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
+    # read before the views, which can take many minutes: a root without keypoints fails at once
+    keypoints = keypoint_targets(roots, config.max_samples) if config.keypoint_loss else None
     if arrays is None:
         arrays = load_crop_arrays(roots, config, progress and rank == 0, cache=out) if config.crop_size else \
             load_arrays(roots, config.size, config.max_samples, progress and rank == 0)
     views, masks, angles, validation = arrays
-    keypoints = torch.from_numpy(keypoint_targets(roots, len(angles))) if config.keypoint_loss else None
+    if keypoints is not None:
+        keypoints = torch.from_numpy(keypoints[:len(angles)])
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
