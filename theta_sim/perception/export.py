@@ -32,6 +32,18 @@ def model_from_checkpoint(path: Path) -> tuple[torch.nn.Module, TrainConfig]:
     return model.eval(), config
 
 
+class _OneInput(torch.nn.Module):
+    """A model called with its first argument only: the TorchScript exporter passes every optional argument of
+    forward (the classifier's with_keypoints) as a traced tensor otherwise."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model(x)
+
+
 def export_onnx(model: torch.nn.Module, example: torch.Tensor, path: Path, input_name: str, output_name: str) -> float:
     """Write ``model`` as ONNX (batch dimension dynamic); returns the largest difference from torch on random input."""
     import onnxruntime as ort
@@ -41,7 +53,7 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path: Path, input
     path.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():  # the TorchScript exporter: the dynamo one would need onnxscript as well
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(model, example, str(path), dynamo=False, opset_version=ONNX_OPSET,
+        torch.onnx.export(_OneInput(model).train(model.training), example, str(path), dynamo=False, opset_version=ONNX_OPSET,
                           input_names=[input_name], output_names=[output_name],
                           dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}})
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
