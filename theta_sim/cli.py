@@ -253,10 +253,11 @@ def cmd_train(args) -> None:
         crop_masks = args.crop_masks if Path(args.crop_masks).is_file() else str(resolve_policy(args.crop_masks))
     elif args.crop and args.model == "both":
         crop_masks = str(args.out / "checkpoint-segmenter.pt")
-    if args.keypoint_loss and "classifier" in models:
+    if args.keypoint_loss and "classifier" in models and not args.crop:
         from theta_sim.perception.train import keypoint_targets
 
-        keypoint_targets(args.data, args.max_samples)  # a root without keypoints fails now, before views load
+        # whole views are loaded here, before train() reads the keypoints: a root without them fails now instead
+        keypoint_targets(args.data, args.max_samples)
     arrays = None
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
