@@ -111,7 +111,11 @@ def main() -> None:
     size, crop = tuple(meta["image_size"]), meta.get("crop")
     shipped = (size, (crop["size"],) * 2 if crop else size, meta["classifier"]["width_mult"],
                meta["segmenter"]["arch"], crop)
-    configurations = {"shipped": shipped, "paper-faithful": ((224, 224), (224, 224), 1.0, "deeplabv3", None)}
+    configurations = {"shipped": shipped}
+    for other in ("lraspp", "lraspp-small"):  # the other light segmenter under the shipped classifier, to compare
+        if other != shipped[3]:
+            configurations["shipped, other segmenter"] = (*shipped[:3], other, crop)
+    configurations["paper-faithful"] = ((224, 224), (224, 224), 1.0, "deeplabv3", None)
     rows, speedups = [], {}
     for label, (size, classifier_size, width, segmenter, crop) in configurations.items():
         t = stage_latencies(size, classifier_size, width, segmenter, crop, args.repeats)

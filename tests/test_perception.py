@@ -77,12 +77,28 @@ def test_inverse_frequency_weights_favour_rare_bins():
 
 def test_model_shapes():
     assert AngleClassifier(0.35)(torch.rand(2, 9, 64, 64)).shape == (2, 15, 10)
-    segmenter = Segmenter("lraspp")
-    assert segmenter(torch.rand(2, 3, 64, 64)).shape == (2, 2, 64, 64)
-    norms = [m for m in segmenter.modules() if isinstance(m, torch.nn.BatchNorm2d)]
-    assert norms and all(m.momentum == 0.1 for m in norms)  # eval mode must work after a short training
     with pytest.raises(ThetaSimError, match="unknown segmenter"):
         Segmenter("unet")
+
+
+@pytest.mark.parametrize("kind", ["lraspp", "lraspp-small"])
+def test_light_segmenters_shapes_and_norms(kind):
+    segmenter = Segmenter(kind)
+    assert segmenter(torch.rand(2, 3, 64, 48)).shape == (2, 2, 64, 48)
+    norms = [m for m in segmenter.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert norms and all(m.momentum == 0.1 for m in norms)  # eval mode must work after a short training
+
+
+def test_small_segmenter_taps_stride_8_and_16_and_exports(tmp_path):
+    from theta_sim.perception.export import export_onnx
+
+    segmenter = Segmenter("lraspp-small")
+    taps = segmenter.net.backbone.eval()(torch.rand(1, 3, 64, 64))
+    assert taps["low"].shape[2:] == (8, 8) and taps["high"].shape[2:] == (4, 4)  # LR-ASPP's two branches
+    norms = [m for m in segmenter.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert all(float(m.running_mean.abs().max()) == 0 for m in norms)  # building it ran a probe, in eval mode
+    assert sum(p.numel() for p in segmenter.parameters()) < sum(p.numel() for p in Segmenter("lraspp").parameters())
+    assert export_onnx(segmenter.eval(), torch.rand(1, 3, 48, 64), tmp_path / "s.onnx", "image", "logits") < 1e-4
 
 
 def test_views_fusion_runs_each_view_alone_and_exports(tmp_path):

@@ -553,8 +553,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="Adam learning rate (default %(default)s, the paper's)")
     training.add_argument("--width", type=float, default=0.75,
                           help="MobileNetV2 width multiplier (default %(default)s; 1.0 is the paper's)")
-    training.add_argument("--segmenter", choices=("lraspp", "deeplabv3"), default="lraspp",
-                          help="segmenter architecture (default %(default)s; deeplabv3 is the paper's)")
+    training.add_argument("--segmenter", choices=("lraspp", "lraspp-small", "deeplabv3"), default="lraspp",
+                          help="segmenter architecture: LR-ASPP on MobileNetV3-Large or -Small, or the paper's "
+                               "DeepLabV3-ResNet50 (default %(default)s)")
     training.add_argument("--hsv", choices=("none", "red"), default="none",
                           help="HSV filter saved with the policy: none, or the paper's red-glove band (default "
                                "%(default)s, since synthetic operator hands are mostly not gloved in red)")

@@ -4,7 +4,9 @@
   layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-D); or, beyond the
   paper, the same network shared by the three views with their features fused before the last layer.
 - The segmenter: binary hand / background. ``deeplabv3_resnet50`` as in the paper, or ``lraspp_mobilenet_v3_large``,
-  the light variant fit for real time on a CPU. Both output (batch, 2, H, W) logits for RGB input normalised with
+  the light variant fit for real time on a CPU, or LR-ASPP on ``mobilenet_v3_small`` (``lraspp-small``), lighter
+  still: torchvision builds LR-ASPP only on the large backbone, Howard et al. (2019, "Searching for MobileNetV3",
+  Sec. 6.3) pair it with both. All output (batch, 2, H, W) logits for RGB input normalised with
   ImageNet's mean and standard deviation (SEGMENTER_MEAN / SEGMENTER_STD), as torchvision's weights expect.
 
 No weights are downloaded: a model starts from scratch, or from a local file of torchvision's weights with
@@ -21,7 +23,7 @@ from torch import nn
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS
 
-SEGMENTERS = ("lraspp", "deeplabv3")
+SEGMENTERS = ("lraspp", "lraspp-small", "deeplabv3")
 SEGMENTER_MEAN = (0.485, 0.456, 0.406)  # ImageNet statistics, what torchvision's segmentation weights expect
 SEGMENTER_STD = (0.229, 0.224, 0.225)
 VIEW_CHANNELS = 9
@@ -92,10 +94,13 @@ class Segmenter(nn.Module):
         if kind not in SEGMENTERS:
             raise ThetaSimError(f"unknown segmenter {kind!r}; choose one of {', '.join(SEGMENTERS)}")
         self.kind = kind
-        build = {"lraspp": segmentation.lraspp_mobilenet_v3_large,
-                 "deeplabv3": segmentation.deeplabv3_resnet50}[kind]
-        extra = {"aux_loss": False} if kind == "deeplabv3" else {}
-        self.net = build(weights=None, weights_backbone=None, num_classes=2, **extra)
+        if kind == "lraspp-small":
+            self.net = _lraspp_small(num_classes=2)
+        else:
+            build = {"lraspp": segmentation.lraspp_mobilenet_v3_large,
+                     "deeplabv3": segmentation.deeplabv3_resnet50}[kind]
+            extra = {"aux_loss": False} if kind == "deeplabv3" else {}
+            self.net = build(weights=None, weights_backbone=None, num_classes=2, **extra)
         # torchvision's MobileNetV3 keeps BatchNorm running statistics with momentum 0.01, tuned for ImageNet's
         # long schedules; in a few hundred steps from scratch they stay near their initial values and the model in
         # eval mode predicts no hand at all (measured: IoU 0.81 in train mode, 0.0 in eval after one epoch).
@@ -105,6 +110,44 @@ class Segmenter(nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.net(image)["out"]
+
+
+class _LowAndHigh(nn.Sequential):
+    """A backbone's blocks in order, returning what LR-ASPP reads: block ``low``'s output and the last block's.
+    The blocks keep torchvision's names (``0``, ``1``, ...) as in its own LR-ASPP, so weights and freezing address
+    them alike."""
+
+    def __init__(self, blocks: nn.Sequential, low: int) -> None:
+        super().__init__(*blocks)
+        self.low = low
+
+    def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        taps = {}
+        for index, block in enumerate(self):
+            image = block(image)
+            if index == self.low:
+                taps["low"] = image
+        taps["high"] = image
+        return taps
+
+
+def _lraspp_small(num_classes: int) -> nn.Module:
+    """LR-ASPP on MobileNetV3-Small as torchvision builds it on the large one: the last block dilated (output stride
+    16) for the high branch, the last block at stride 8 for the low branch."""
+    from torchvision.models import mobilenet_v3_small
+    from torchvision.models.segmentation import LRASPP
+
+    blocks = mobilenet_v3_small(weights=None, dilated=True).features
+    # find the strides and channels by running a probe (in eval mode, so the BatchNorm statistics stay untouched)
+    side, probe, low, low_channels = 64, torch.zeros(1, 3, 64, 64), None, None
+    blocks.eval()
+    with torch.no_grad():
+        for index, block in enumerate(blocks):
+            probe = block(probe)
+            if side // probe.shape[2] == 8:
+                low, low_channels = index, probe.shape[1]
+    blocks.train()
+    return LRASPP(_LowAndHigh(blocks, low), low_channels, probe.shape[1], num_classes)
 
 
 def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ...] = ()) -> list[str]:
