@@ -132,8 +132,8 @@ class _LowAndHigh(nn.Sequential):
 
 
 def _lraspp_small(num_classes: int) -> nn.Module:
-    """LR-ASPP on MobileNetV3-Small as torchvision builds it on the large one: the last block dilated (output stride
-    16) for the high branch, the last block at stride 8 for the low branch."""
+    """LR-ASPP on MobileNetV3-Small as torchvision builds it on the large one: the last stage dilated (output stride
+    16, not 32) for the high branch, the last block at stride 8 for the low branch."""
     from torchvision.models import mobilenet_v3_small
     from torchvision.models.segmentation import LRASPP
 
