@@ -53,7 +53,8 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path: Path, input
     path.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():  # the TorchScript exporter: the dynamo one would need onnxscript as well
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(_OneInput(model).train(model.training), example, str(path), dynamo=False, opset_version=ONNX_OPSET,
+        torch.onnx.export(_OneInput(model).train(model.training), example, str(path), dynamo=False,
+                          opset_version=ONNX_OPSET,
                           input_names=[input_name], output_names=[output_name],
                           dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}})
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])

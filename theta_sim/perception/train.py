@@ -212,9 +212,9 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
 
 
 def keypoint_targets(roots: list[Path], count: int | None = None) -> np.ndarray:
-    """(count, 20, 3) float32: the first ``count`` samples' (None: all) keypoints (all but the wrist) relative to the wrist, in
-    the rig frame and KEYPOINT_UNIT_M, in the order load_arrays and load_crop_arrays read the samples. Relative to
-    the wrist, they say how the hand is bent and turned, not where it stands in the rig."""
+    """(count, 20, 3) float32: the first ``count`` samples' (None: all) keypoints, all but the wrist, relative to
+    the wrist, in the rig frame and KEYPOINT_UNIT_M, in the order load_arrays and load_crop_arrays read the samples.
+    Relative to the wrist, they say how the hand is bent and turned, not where it stands in the rig."""
     from theta_sim.dataset.labels import load_labels
     from theta_sim.dataset.layout import KEYPOINTS_CSV, read_keypoints_rig
     from theta_sim.operator.layout import KEYPOINT_NAMES
