@@ -2,7 +2,8 @@
 pipeline from three images to 15 angles, for the shipped configuration and the paper-faithful one.
 
 Stages: segmentation (three views, one batch of 3), HSV filter (three views), the hand crop where the policy has one
-(three 640x480 views cut around a hand-sized mask), classifier (one 9-channel stack). The
+(three 640x480 views cut around a hand-sized mask), classifier (one 9-channel stack). A third row times the other
+light segmenter (LR-ASPP on MobileNetV3-Large or -Small) under the shipped classifier. The
 end-to-end rate is the shipped policy's ``Policy.predict`` (onnxruntime), what the real-time loop runs. Models of the
 paper-faithful configuration (224x224, MobileNetV2 width 1.0, DeepLabV3-ResNet50) are untrained here: latency does
 not depend on the weights. Run: ``.venv/bin/python benchmarks/perception_speed.py``; writes its section of
@@ -114,7 +115,7 @@ def main() -> None:
     configurations = {"shipped": shipped}
     for other in ("lraspp", "lraspp-small"):  # the other light segmenter under the shipped classifier, to compare
         if other != shipped[3]:
-            configurations["shipped, other segmenter"] = (*shipped[:3], other, crop)
+            configurations[f"shipped classifier, {other} segmenter"] = (*shipped[:3], other, crop)
     configurations["paper-faithful"] = ((224, 224), (224, 224), 1.0, "deeplabv3", None)
     rows, speedups = [], {}
     for label, (size, classifier_size, width, segmenter, crop) in configurations.items():

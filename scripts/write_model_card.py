@@ -1,8 +1,10 @@
 """Evaluate a policy on held-out renders and write its MODEL_CARD.md (and the metrics into policy.json).
 
-Usage: .venv/bin/python scripts/write_model_card.py POLICY_DIR --train-log LOG --heldout NAME=DIR [NAME=DIR ...]
-The card states how the training data were rendered (from each root's job.json), how the policy was trained (from
-its checkpoints and metrics files), and what it scored on each held-out set, computed here.
+Usage: .venv/bin/python scripts/write_model_card.py POLICY_DIR --commands SCRIPT --heldout NAME=DIR [NAME=DIR ...]
+    [--notes NOTES.md]
+The card gives the commands that rendered the training data and trained the policy (SCRIPT, as run), how long
+training took and where it ended (from the policy folder's metrics-classifier.json and metrics-segmenter.json), and
+what the policy scored on each held-out set, computed here.
 """
 
 from __future__ import annotations
@@ -10,16 +12,19 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 from pathlib import Path
 
 import theta_sim  # noqa: F401
+from theta_sim.errors import ThetaSimError
+from theta_sim.files import write_atomic
 from theta_sim.perception.evaluate import confusion_png, evaluate
 from theta_sim.perception.policy import POLICY_JSON, Policy
 
 PAPER = {"accuracy": 0.9718, "precision": 0.8906, "recall": 0.9872, "f1": 0.9274}
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policy", type=Path)
     parser.add_argument("--heldout", nargs="+", required=True, metavar="NAME=DIR")
@@ -27,19 +32,35 @@ def main() -> None:
     parser.add_argument("--notes", type=Path, help="markdown appended as the card's last sections (what the numbers "
                         "mean, what is left)")
     args = parser.parse_args()
+    try:
+        write_card(args)
+    except ThetaSimError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def write_card(args: argparse.Namespace) -> None:
     policy = Policy(args.policy)
+    heldout = [item.split("=", 1) for item in args.heldout]
+    if any(len(pair) != 2 or not all(pair) for pair in heldout):
+        raise ThetaSimError(f"--heldout takes NAME=DIR pairs, got {' '.join(args.heldout)}")
+    missing = [f"metrics-{m}.json" for m in ("classifier", "segmenter")
+               if not (args.policy / f"metrics-{m}.json").is_file()]
+    if missing:
+        raise ThetaSimError(f"{args.policy} has no {' or '.join(missing)}: copy it in from the folder that trained "
+                            f"that model (theta-sim train writes it beside the checkpoint)")
     results = {}
-    for item in args.heldout:
-        name, folder = item.split("=", 1)
+    for name, folder in heldout:
         metrics, matrix = evaluate(policy, Path(folder), progress=False)
         confusion_png(matrix, args.policy / f"confusion-{name}.png")
         job = json.loads((Path(folder) / "job.json").read_text())
         results[name] = {"metrics": metrics, "seed": job["seed"], "samples": metrics["n_samples"]}
     history = {m: json.loads((args.policy / f"metrics-{m}.json").read_text()) for m in ("classifier", "segmenter")}
-    meta = json.loads((args.policy / POLICY_JSON).read_text())
+    meta = dict(policy.meta)
     meta["card"] = {name: {k: r["metrics"][k] for k in ("n_samples", "accuracy", "precision", "recall", "f1",
                                                           "mae_deg")} for name, r in results.items()}
-    (args.policy / POLICY_JSON).write_text(json.dumps(meta, indent=2) + "\n")
+    write_atomic(args.policy / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
     rows = "\n".join(f"| {name} (seed {r['seed']}, {r['samples']} samples) | {r['metrics']['accuracy']:.4f} | "
                      f"{r['metrics']['precision']:.4f} | {r['metrics']['recall']:.4f} | {r['metrics']['f1']:.4f} | "
                      f"{r['metrics']['mae_deg']:.2f} |" for name, r in results.items())
@@ -50,8 +71,12 @@ def main() -> None:
               f"to a {crop['size']}x{crop['size']} square around its segmented hand\n  (box {crop['margin']} x the "
               f"hand's extent, cut at the view's own resolution)") if crop else \
         f"input {size} (each 640x480-framed view resized)"
-    masks = "with the segmenter's own masks, as at inference" \
-        if meta["classifier"].get("trained_on") == "segmenter masks" else "with ground-truth masks"
+    if meta["classifier"].get("trained_on") != "segmenter masks":
+        masks = "with ground-truth masks"
+    elif "crop_masks_from" in meta["classifier"]:  # scripts/swap_segmenter.py put another segmenter in
+        masks = f"with the masks of the {meta['classifier']['crop_masks_from']['arch']} segmenter it learned from"
+    else:
+        masks = "with the segmenter's own masks, as at inference"
     notes = "\n" + args.notes.read_text().strip() + "\n" if args.notes else ""
     fusion = ("one 3-channel network shared by the three views, their pooled features joined (fusion \"views\")"
               if meta["classifier"].get("fusion") == "views" else "9 channels")
@@ -91,9 +116,9 @@ masks). Metric definitions: docs/perception.md.
 
 Confusion matrices: `confusion-<set>.png`.
 {notes}"""
-    (args.policy / "MODEL_CARD.md").write_text(card)
+    write_atomic(args.policy / "MODEL_CARD.md", card.encode())
     print(card)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -136,6 +136,43 @@ def test_pretrained_weights_load_from_a_local_file_and_freeze(tmp_path):
         load_pretrained(model, tmp_path / "junk.pth")
 
 
+@pytest.mark.parametrize("kind, early", [
+    ("lraspp", [f"net.backbone.{i}." for i in range(5)]),  # up to block 4, torchvision's low-level tap
+    ("lraspp-small", [f"net.backbone.{i}." for i in range(3)]),
+    ("deeplabv3", [f"net.backbone.{n}." for n in ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2")]),
+])
+def test_a_segmenter_freezes_its_backbone_up_to_stride_8(kind, early):
+    segmenter = Segmenter(kind)
+    before = {k: v.clone() for k, v in segmenter.state_dict().items() if "running" in k}
+    assert list(segmenter.early_layer_prefixes()) == early
+    assert all(torch.equal(before[k], v) for k, v in segmenter.state_dict().items() if "running" in k)
+
+
+def test_imagenet_mobilenet_v3_weights_fit_the_small_segmenters_backbone(tmp_path):
+    from torchvision.models import mobilenet_v3_small
+
+    imagenet_like = mobilenet_v3_small(weights=None)  # torchvision's keys: features.N..., classifier...
+    path = tmp_path / "mobilenet_v3_small.pth"
+    torch.save(imagenet_like.state_dict(), path)
+    segmenter = Segmenter("lraspp-small")
+    loaded = load_pretrained(segmenter, path, segmenter.early_layer_prefixes())
+    assert "net.backbone.0.0.weight" in loaded and not any("classifier" in name for name in loaded)
+    assert torch.equal(segmenter.net.backbone[5].block[0][0].weight, imagenet_like.features[5].block[0][0].weight)
+    assert not segmenter.net.backbone[2].block[0][0].weight.requires_grad
+    assert segmenter.net.backbone[3].block[0][0].weight.requires_grad
+
+
+def test_a_file_that_is_no_checkpoint_is_one_clear_error(tmp_path):
+    from theta_sim.perception.export import model_from_checkpoint
+
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
+    with pytest.raises(ThetaSimError, match="cannot read checkpoint"):
+        model_from_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(ThetaSimError, match="not a checkpoint written by theta-sim train"):
+        model_from_checkpoint(tmp_path / "foreign.pt")
+
+
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
     from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
@@ -175,7 +212,8 @@ def test_resume_continues_from_the_checkpoint(tiny_data, tiny_policy, tmp_path):
             "0.35", "--model", "classifier", "--quiet", "--resume"]
     assert main([*argv, "--epochs", "3", "--lr", "0.01"]) == 2  # other settings: refused, never mixed
     assert len(json.loads((out / "metrics-classifier.json").read_text())) == 2
-    assert main([*argv, "--epochs", "3"]) == 0  # a longer run continues where the checkpoint stopped
+    # a longer run continues where the checkpoint stopped; --segmenter is the segmenter's, not the classifier's
+    assert main([*argv, "--epochs", "3", "--segmenter", "lraspp-small"]) == 0
     history = json.loads((out / "metrics-classifier.json").read_text())
     assert [e["epoch"] for e in history] == [1, 2, 3]
 
@@ -283,11 +321,36 @@ def test_evaluate_prints_one_json_object(tiny_data, tiny_policy, capsys):
     assert report["n_samples"] == 40 and len(report["per_joint"]) == 15
 
 
+def test_a_failed_export_leaves_the_policy_folder_as_it_was(tiny_policy, tmp_path, monkeypatch):
+    from theta_sim.perception import export
+
+    folder = tmp_path / "kept"
+    shutil.copytree(tiny_policy, folder)
+    (folder / "segmenter.onnx").write_bytes(b"the segmenter that was there")
+    before = {path.name: path.read_bytes() for path in folder.iterdir() if path.is_file()}
+
+    def disagreeing(*args, **kwargs):
+        raise ThetaSimError("onnxruntime differs from torch")
+
+    monkeypatch.setattr(export, "export_onnx", disagreeing)
+    with pytest.raises(ThetaSimError, match="differs"):
+        export.write_policy(folder, tiny_policy / "checkpoint-classifier.pt", tiny_policy, name="kept")
+    assert {path.name: path.read_bytes() for path in folder.iterdir() if path.is_file()} == before
+
+
+def test_a_sample_count_under_one_is_refused(tiny_data, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["evaluate", "--data", str(tiny_data), "--max-samples", "0"])
+    assert info.value.code == 2 and "--max-samples: 0 is not at least 1" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("damage, words", [
     (lambda p: (p / "policy.json").unlink(), "has no policy.json"),
     (lambda p: (p / "policy.json").write_text("{"), "not JSON"),
     (lambda p: (p / "classifier.onnx").write_bytes(b"\x00" * 10), "cannot load the policy's classifier"),
     (lambda p: (p / "segmenter.onnx").unlink(), "cannot load the policy's segmenter"),
+    (lambda p: (p / "policy.json").write_text(json.dumps({k: v for k, v in json.loads(
+        (p / "policy.json").read_text()).items() if k != "files"})), "does not name a segmenter and a classifier"),
 ])
 def test_a_broken_policy_is_one_clear_line(tiny_policy, tmp_path, capsys, damage, words):
     broken = tmp_path / "broken"

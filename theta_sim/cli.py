@@ -11,6 +11,7 @@ from pathlib import Path
 import theta_sim  # noqa: F401  (sets the MUJOCO_GL default before anything imports mujoco)
 from theta_sim.errors import CommandError, ThetaSimError
 from theta_sim.joints import JOINT_NAMES, NUM_JOINTS
+from theta_sim.perception import architectures
 from theta_sim.posing import DEFAULT_SETTLE_S
 
 DEFAULT_PER_GESTURE = 5
@@ -169,6 +170,18 @@ def _parse_shard(text: str) -> tuple[int, int]:
     return part, parts
 
 
+
+def _at_least_one(text: str) -> int:
+    """argparse type: a whole number >= 1 (a count of samples)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not at least 1")
+    return value
+
+
 def cmd_render(args) -> None:
 
     from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
@@ -246,8 +259,8 @@ def cmd_train(args) -> None:
     size = parse_size(args.size)
     models = ("segmenter", "classifier") if args.model == "both" else (args.model,)
     if args.crop_masks and args.model != "classifier":
-        raise ThetaSimError("--crop-masks names the segmenter for --model classifier; with --model both the "
-                            "classifier learns the masks of the segmenter trained before it")
+        raise ThetaSimError("--crop-masks names the segmenter for --model classifier; with --model both and --crop "
+                            "the classifier learns the masks of the segmenter trained before it")
     crop_masks = None
     if args.crop_masks:
         crop_masks = args.crop_masks if Path(args.crop_masks).is_file() else str(resolve_policy(args.crop_masks))
@@ -553,7 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="Adam learning rate (default %(default)s, the paper's)")
     training.add_argument("--width", type=float, default=0.75,
                           help="MobileNetV2 width multiplier (default %(default)s; 1.0 is the paper's)")
-    training.add_argument("--segmenter", choices=("lraspp", "lraspp-small", "deeplabv3"), default="lraspp",
+    training.add_argument("--segmenter", choices=architectures.SEGMENTERS, default="lraspp",
                           help="segmenter architecture: LR-ASPP on MobileNetV3-Large or -Small, or the paper's "
                                "DeepLabV3-ResNet50 (default %(default)s)")
     training.add_argument("--hsv", choices=("none", "red"), default="none",
@@ -583,12 +596,12 @@ def build_parser() -> argparse.ArgumentParser:
                                "(beyond the paper; default %(default)s: off)")
     training.add_argument("--augment", action="store_true",
                           help="classifier: scale and shift each input by a few per cent at random")
-    training.add_argument("--fusion", choices=("stack", "views"), default="stack",
+    training.add_argument("--fusion", choices=architectures.FUSIONS, default="stack",
                           help="classifier: where the three views meet: stack (the paper's 9-channel first "
                                "convolution) or views (one network shared by the views, their features joined "
                                "before the last layer; beyond the paper); default %(default)s")
     training.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
-    training.add_argument("--max-samples", type=int, metavar="N", help="use only the first N samples")
+    training.add_argument("--max-samples", type=_at_least_one, metavar="N", help="use only the first N samples")
     training.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
     training.add_argument("--quiet", action="store_true", help="no progress bars")
     training.set_defaults(run=cmd_train)
@@ -603,7 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset root")
     evaluation.add_argument("--json", action="store_true", help="print exactly one JSON object")
     evaluation.add_argument("--confusion", type=Path, metavar="PNG", help="write the bin confusion matrix")
-    evaluation.add_argument("--max-samples", type=int, metavar="N", help="only the first N samples")
+    evaluation.add_argument("--max-samples", type=_at_least_one, metavar="N", help="only the first N samples")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluation.set_defaults(run=cmd_evaluate)
 

@@ -29,7 +29,7 @@ STRAIGHT_DEG = 180.0
 MIN_INTERIOR_DEG = 90.0
 MAX_INTERIOR_DEG = 180.0
 
-# THETA's classifier splits every joint's range into 10 bins (paper, Sec. III-D).
+# THETA's classifier splits every joint's range into 10 bins (paper, Sec. III-C).
 NUM_BINS = 10
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from theta_sim.joints import bin_centres_deg
 
-TEMPERATURE = 2.0  # the paper's softmax temperature at inference (Sec. III-D)
+TEMPERATURE = 2.0  # the paper's softmax temperature at inference (Sec. III-C)
 
 
 def softmax(logits: np.ndarray, temperature: float = TEMPERATURE) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,13 +23,21 @@ TOLERANCE = 1e-3  # largest |onnxruntime - torch| accepted on random inputs, in 
 
 
 def model_from_checkpoint(path: Path) -> tuple[torch.nn.Module, TrainConfig]:
+    """The model and settings of a ``checkpoint-<model>.pt`` that ``theta-sim train`` wrote."""
+    import pickle
+
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
-    except (OSError, RuntimeError) as error:
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as error:
         raise ThetaSimError(f"cannot read checkpoint {path}: {error}") from None
-    config = TrainConfig(**{**state["config"], "size": tuple(state["config"]["size"])})
-    model = build_model(config)
-    model.load_state_dict(state["model"])
+    if not isinstance(state, dict) or not {"config", "model"} <= state.keys():
+        raise ThetaSimError(f"{path} is not a checkpoint written by theta-sim train (no config and model in it)")
+    try:
+        config = TrainConfig(**{**state["config"], "size": tuple(state["config"]["size"])})
+        model = build_model(config)
+        model.load_state_dict(state["model"])
+    except (TypeError, KeyError, RuntimeError) as error:  # settings or weights of another theta-sim version
+        raise ThetaSimError(f"{path} does not match this theta-sim's models: {error}") from None
     return model.eval(), config
 
 
@@ -109,16 +118,27 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
     if classifier_config.model != "classifier":
         raise ThetaSimError(f"{classifier_checkpoint} is not a classifier checkpoint")
     chosen = segmenter_source(segmenter)
-    folder.mkdir(parents=True, exist_ok=True)
-    if chosen.onnx.resolve() != (folder / FILES["segmenter"]).resolve():
-        shutil.copyfile(chosen.onnx, folder / FILES["segmenter"])
     crop = classifier_config.crop
     if crop is None and classifier_config.size != chosen.size:
         raise ThetaSimError(f"the classifier was trained at {classifier_config.size} and the segmenter at "
                             f"{chosen.size}; without a crop a policy runs both at one size")
     width, height = (crop.size, crop.size) if crop else classifier_config.size
-    difference = export_onnx(classifier, torch.rand(1, 9, height, width), folder / FILES["classifier"], "views",
-                             "logits")
+    # Everything is checked and staged before the folder's files change, so a failed export leaves a policy that
+    # was there as it was (never a new model beside an old policy.json).
+    folder.mkdir(parents=True, exist_ok=True)
+    staged = {role: folder / f".{file}.partial" for role, file in FILES.items()}
+    try:
+        difference = export_onnx(classifier, torch.rand(1, 9, height, width), staged["classifier"], "views",
+                                 "logits")
+        if chosen.onnx.resolve() != (folder / FILES["segmenter"]).resolve():
+            shutil.copyfile(chosen.onnx, staged["segmenter"])
+    except BaseException:
+        for path in staged.values():
+            path.unlink(missing_ok=True)
+        raise
+    for role, path in staged.items():
+        if path.exists():
+            os.replace(path, folder / FILES[role])
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION if crop else 1, "name": name,
             "image_size": list(chosen.size), "bin_edges_deg": [float(e) for e in bin_edges_deg()],
             "temperature": TEMPERATURE, "hsv_band": hsv_band, **({"crop": crop.to_dict()} if crop else {}),

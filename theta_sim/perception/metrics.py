@@ -2,9 +2,9 @@
 
 - accuracy: share of (sample, joint) pairs whose predicted bin is the true bin;
 - precision, recall, F1: per class, a class being one (joint, bin) pair, then the unweighted mean over the classes
-  that occur in the truth (macro average; a class never true and never predicted is left out, one never true but
-  predicted counts with recall undefined and is left out of recall). The paper reports precision 0.8906, recall
-  0.9872, F1 0.9274 without saying how it averaged; this is our definition;
+  that occur in the truth (macro average). A class absent from the truth is left out of all three, even where it
+  is predicted: those predictions still count as misses of their true classes, in accuracy and in recall. The
+  paper reports precision 0.8906, recall 0.9872, F1 0.9274 without saying how it averaged; this is our definition;
 - mae_deg: mean |predicted angle - true angle| over all (sample, joint) pairs, and per joint.
 """
 

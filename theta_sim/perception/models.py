@@ -1,7 +1,7 @@
 """THETA's two networks, built from torchvision (training side: this module needs torch).
 
 - The classifier: torchvision ``mobilenet_v2`` with a 9-channel first convolution (three RGB views, stack_views'
-  layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-D); or, beyond the
+  layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-C); or, beyond the
   paper, the same network shared by the three views with their features fused before the last layer.
 - The segmenter: binary hand / background. ``deeplabv3_resnet50`` as in the paper, or ``lraspp_mobilenet_v3_large``,
   the light variant fit for real time on a CPU, or LR-ASPP on ``mobilenet_v3_small`` (``lraspp-small``), lighter
@@ -23,13 +23,9 @@ from torch import nn
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS
 
-SEGMENTERS = ("lraspp", "lraspp-small", "deeplabv3")
-SEGMENTER_MEAN = (0.485, 0.456, 0.406)  # ImageNet statistics, what torchvision's segmentation weights expect
-SEGMENTER_STD = (0.229, 0.224, 0.225)
+from theta_sim.perception.architectures import FUSIONS, SEGMENTERS
+
 VIEW_CHANNELS = 9
-
-
-FUSIONS = ("stack", "views")
 
 
 class AngleClassifier(nn.Module):
@@ -111,6 +107,24 @@ class Segmenter(nn.Module):
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.net(image)["out"]
 
+    def early_layer_prefixes(self) -> tuple[str, ...]:
+        """Parameter-name prefixes of the backbone's layers up to the first at output stride 8: the early layers
+        that the paper freezes when it starts from pretrained weights (Sec. III-B). For ResNet-50 that is its stem,
+        layer1 and layer2 (DeepLabV3 dilates the rest, which stays at stride 8); for MobileNetV3-Large the blocks
+        up to torchvision's low-level tap for LR-ASPP. Found with a probe in eval mode, so the BatchNorm
+        statistics stay untouched."""
+        backbone, probe, prefixes = self.net.backbone, torch.zeros(1, 3, 64, 64), []
+        was_training = backbone.training
+        backbone.eval()
+        with torch.no_grad():
+            for name, layer in backbone.named_children():
+                probe = layer(probe)
+                prefixes.append(f"net.backbone.{name}.")
+                if 64 // probe.shape[2] >= 8:
+                    break
+        backbone.train(was_training)
+        return tuple(prefixes)
+
 
 class _LowAndHigh(nn.Sequential):
     """A backbone's blocks in order, returning what LR-ASPP reads: block ``low``'s output and the last block's.
@@ -132,8 +146,10 @@ class _LowAndHigh(nn.Sequential):
 
 
 def _lraspp_small(num_classes: int) -> nn.Module:
-    """LR-ASPP on MobileNetV3-Small as torchvision builds it on the large one: the last stage dilated (output stride
-    16, not 32) for the high branch, the last block at stride 8 for the low branch."""
+    """LR-ASPP on MobileNetV3-Small, built like torchvision's on the large one: the last stage dilated (output
+    stride 16, not 32) for the high branch, a block at stride 8 for the low branch. The low branch reads the last
+    block at stride 8 (block 3), where torchvision's rule would take the stage's first (block 2): both give 24
+    channels, and the shipped segmenter was trained with block 3."""
     from torchvision.models import mobilenet_v3_small
     from torchvision.models.segmentation import LRASPP
 
@@ -147,6 +163,8 @@ def _lraspp_small(num_classes: int) -> nn.Module:
             if side // probe.shape[2] == 8:
                 low, low_channels = index, probe.shape[1]
     blocks.train()
+    if low is None:
+        raise ThetaSimError("MobileNetV3-Small has no block at output stride 8 (torchvision changed it?)")
     return LRASPP(_LowAndHigh(blocks, low), low_channels, probe.shape[1], num_classes)
 
 
@@ -155,7 +173,8 @@ def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ..
     freeze parameters whose names start with one of ``freeze_prefixes``. Returns the names loaded.
 
     torchvision's files are keyed by the bare model (``features.0.0.weight``); ours wrap it in ``net.``, so both
-    spellings are accepted. A first convolution of another channel count (3 for ImageNet) is skipped, not forced.
+    spellings are accepted, and a classification network's names for a segmenter's backbone
+    (``net.backbone.0.0.weight``). A first convolution of another channel count (3 for ImageNet) is skipped, not forced.
     """
     import pickle
 
@@ -168,7 +187,9 @@ def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ..
     own = model.state_dict()
     loaded = {}
     for name, tensor in state.items():
-        for candidate in (name, f"net.{name}"):
+        # a classification backbone's weights (ImageNet's MobileNetV3 ``features.*``, ResNet-50's ``layer1.*``)
+        # also fit a segmenter's backbone
+        for candidate in (name, f"net.{name}", f"net.backbone.{name.removeprefix('features.')}"):
             if candidate in own and own[candidate].shape == tensor.shape:
                 loaded[candidate] = tensor
     if not loaded:

@@ -23,6 +23,7 @@ import numpy as np
 
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS, bin_edges_deg
+from theta_sim.perception import architectures
 from theta_sim.perception.bins import TEMPERATURE, expected_angles, predicted_bins
 from theta_sim.perception.crop import HandCrop, shrink_to
 from theta_sim.perception.hsv import HsvBand
@@ -37,8 +38,8 @@ READABLE_VERSIONS = (1, 2)
 DEFAULT_POLICY = "theta-crop"
 MASK_THRESHOLD = 0.5  # the paper's soft-mask threshold
 MORPHOLOGY_PX = 3
-SEGMENTER_MEAN = np.array([0.485, 0.456, 0.406], np.float32)  # perception.models' (ImageNet) normalisation
-SEGMENTER_STD = np.array([0.229, 0.224, 0.225], np.float32)
+SEGMENTER_MEAN = np.array(architectures.SEGMENTER_MEAN, np.float32)
+SEGMENTER_STD = np.array(architectures.SEGMENTER_STD, np.float32)
 _LOGIT_THRESHOLD = float(np.log(MASK_THRESHOLD / (1 - MASK_THRESHOLD)))
 _NORMALISE_SCALE = (1 / (255 * SEGMENTER_STD)).astype(np.float32)  # per channel: x * scale + offset
 _NORMALISE_OFFSET = (-SEGMENTER_MEAN / SEGMENTER_STD).astype(np.float32)
@@ -83,6 +84,13 @@ def read_policy_json(folder: Path) -> dict:
     edges = meta.get("bin_edges_deg")
     if edges is None or not np.allclose(edges, bin_edges_deg()):
         raise ThetaSimError(f"{path}: its bins {edges} are not this theta-sim's 10 bins over [90, 180]")
+    size, files = meta.get("image_size"), meta.get("files")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(n, int) and n > 0 for n in size)):
+        raise ThetaSimError(f"{path}: image_size {size!r} is not [width, height] in pixels")
+    if not (isinstance(files, dict) and all(isinstance(files.get(role), str) for role in ("segmenter", "classifier"))):
+        raise ThetaSimError(f"{path}: files {files!r} does not name a segmenter and a classifier file")
+    if not all(isinstance(meta.get(role), dict) for role in ("segmenter", "classifier")):
+        raise ThetaSimError(f"{path}: it does not describe its segmenter and classifier")
     return meta
 
 

@@ -31,9 +31,10 @@ from tqdm import tqdm
 from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import angle_to_bin
+from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS
 from theta_sim.perception.bins import TEMPERATURE
 from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
-from theta_sim.perception.models import SEGMENTER_MEAN, SEGMENTER_STD, AngleClassifier, Segmenter
+from theta_sim.perception.models import AngleClassifier, Segmenter
 from theta_sim.twin.cameras import CAMERA_NAMES
 
 MODELS = ("classifier", "segmenter")
@@ -41,6 +42,19 @@ SCHEDULES = ("constant", "cosine")
 VALIDATION_EVERY = 10  # one sample in ten, by id hash, is the validation split
 KEYPOINT_UNIT_M = 0.1  # keypoint targets in tenths of a metre: a hand's keypoints then span about 2 units
 KEYPOINT_BETA = 0.05  # smooth L1 turns quadratic within 5 mm (in KEYPOINT_UNIT_M)
+
+
+# Settings that only one of the two models uses: resuming the other compares neither (a classifier's checkpoint
+# does not care which --segmenter was given, a segmenter's not which --width).
+_ONLY_FOR = {"segmenter": ("segmenter",),
+             "classifier": ("width_mult", "crop_size", "crop_margin", "crop_masks", "augment", "angle_loss",
+                            "fusion", "keypoint_loss")}
+
+
+def _applying(model: str, settings: dict) -> dict:
+    """``settings`` without those that only the other model uses."""
+    other = "classifier" if model == "segmenter" else "segmenter"
+    return {key: value for key, value in settings.items() if key not in _ONLY_FOR[other]}
 
 
 @dataclass(frozen=True)
@@ -51,7 +65,7 @@ class TrainConfig:
     batch: int = 32
     lr: float = 1e-3  # the paper's Adam learning rate
     width_mult: float = 0.75  # classifier: MobileNetV2 width (1.0 = the paper's)
-    segmenter: str = "lraspp"  # lraspp (light) | deeplabv3 (the paper's ResNet-50)
+    segmenter: str = "lraspp"  # architectures.SEGMENTERS: lraspp, lraspp-small (light), deeplabv3 (the paper's)
     seed: int = 0
     max_samples: int | None = None  # use only the first N training samples (quick runs)
     pretrained: str | None = None  # a local torchvision state-dict file
@@ -73,6 +87,10 @@ class TrainConfig:
             raise ThetaSimError("epochs and batch must be >= 1 and lr > 0")
         if self.schedule not in SCHEDULES:
             raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
+        if self.segmenter not in SEGMENTERS:
+            raise ThetaSimError(f"unknown segmenter {self.segmenter!r}; choose one of {', '.join(SEGMENTERS)}")
+        if self.fusion not in FUSIONS:
+            raise ThetaSimError(f"unknown fusion {self.fusion!r}; choose one of {', '.join(FUSIONS)}")
         if self.angle_loss < 0 or self.keypoint_loss < 0:
             raise ThetaSimError(f"angle_loss and keypoint_loss must be >= 0, not {self.angle_loss}, "
                                 f"{self.keypoint_loss}")
@@ -250,10 +268,10 @@ def _build(config: TrainConfig) -> nn.Module:
     if config.pretrained:
         from theta_sim.perception.models import load_pretrained
 
-        # The paper freezes the early layers: all but the last two feature blocks of MobileNetV2, the backbone's
-        # first half for the segmenter.
+        # The paper freezes the early layers: all but the last two feature blocks of MobileNetV2 (Sec. III-C), and
+        # the segmenter's backbone up to output stride 8 (its "early layers", Sec. III-B).
         freeze = tuple(f"net.features.{i}." for i in range(17)) if config.model == "classifier" else \
-            ("net.backbone.0.", "net.backbone.1.", "net.backbone.2.", "net.backbone.3.")
+            model.early_layer_prefixes()
         load_pretrained(model, Path(config.pretrained), freeze)
     return model
 
@@ -332,7 +350,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
         # defaults.
         saved = {**asdict(TrainConfig(model=config.model)), **state["config"]}
         free = {"epochs": None} if config.schedule == "constant" else {}
-        if {**saved, **free} != {**asdict(config), **free}:
+        if _applying(config.model, {**saved, **free}) != _applying(config.model, {**asdict(config), **free}):
             grow = " (--epochs may grow)" if free else " (a cosine schedule fixes --epochs too)"
             raise ThetaSimError(f"{checkpoint_path} was trained with other settings; resume with the same "
                                 f"ones{grow} or use a new --out")

@@ -1,4 +1,4 @@
-"""The THETA camera rig: three webcams 120 degrees apart, 9 inches from the hand, aimed at it (paper, Sec. III-A),
+"""The THETA camera rig: three webcams 120 degrees apart, 9 inches from the hand, aimed at it (paper, Sec. III-B),
 and the lights of the scenes both hands are rendered in.
 
 The cameras are given by their intrinsics (a 4:3 sensor, focal length in pixels of the 640x480 frame) rather than a
