@@ -127,6 +127,8 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
     # was there as it was (never a new model beside an old policy.json).
     folder.mkdir(parents=True, exist_ok=True)
     staged = {role: folder / f".{file}.partial" for role, file in FILES.items()}
+    for path in staged.values():  # left by an export that was killed: never to be moved in now
+        path.unlink(missing_ok=True)
     try:
         difference = export_onnx(classifier, torch.rand(1, 9, height, width), staged["classifier"], "views",
                                  "logits")
