@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import theta_sim  # noqa: F401  (thread settings)
-from theta_sim.errors import ThetaSimError
+from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.files import write_atomic
 from theta_sim.perception.export import segmenter_source
 from theta_sim.perception.policy import POLICY_JSON, read_policy_json
@@ -30,12 +30,7 @@ def main() -> int:
     parser.add_argument("segmenter", type=Path,
                         help="a segmenter checkpoint (checkpoint-segmenter.pt) or a policy folder")
     args = parser.parse_args()
-    try:
-        swap(args)
-    except ThetaSimError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(swap, args, prog=Path(__file__).name)
 
 
 def swap(args: argparse.Namespace) -> None:

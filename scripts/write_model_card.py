@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import theta_sim  # noqa: F401
-from theta_sim.errors import ThetaSimError
+from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.files import write_atomic
 from theta_sim.perception.evaluate import confusion_png, evaluate
 from theta_sim.perception.policy import POLICY_JSON, Policy
@@ -32,12 +32,7 @@ def main() -> int:
     parser.add_argument("--notes", type=Path, help="markdown appended as the card's last sections (what the numbers "
                         "mean, what is left)")
     args = parser.parse_args()
-    try:
-        write_card(args)
-    except ThetaSimError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    return exit_status(write_card, args, prog=Path(__file__).name)
 
 
 def write_card(args: argparse.Namespace) -> None:

@@ -23,3 +23,16 @@ class BackendError(ThetaSimError):
 
 class RenderError(ThetaSimError):
     """Off-screen rendering is unavailable (no GL backend) or was asked for something impossible."""
+
+
+def exit_status(run, *args, prog: str = "error") -> int:
+    """Run ``run(*args)`` for a script's ``main``: 0, or 2 after printing a deliberate error as one line (never a
+    traceback) on stderr."""
+    import sys
+
+    try:
+        run(*args)
+    except ThetaSimError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    return 0
