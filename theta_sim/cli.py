@@ -170,7 +170,6 @@ def _parse_shard(text: str) -> tuple[int, int]:
     return part, parts
 
 
-
 def _at_least_one(text: str) -> int:
     """argparse type: a whole number >= 1 (a count of samples)."""
     try:

@@ -1,9 +1,17 @@
 """The architectures a policy can be built from, by name, and the segmenter's input normalisation: here without
 torch, so the CLI and live inference can name them without importing it (perception.models builds them)."""
 
+from theta_sim.errors import ThetaSimError
+
 SEGMENTERS = ("lraspp", "lraspp-small", "deeplabv3")  # LR-ASPP on MobileNetV3-Large / -Small; the paper's ResNet-50
 FUSIONS = ("stack", "views")  # where the three views meet: the paper's 9-channel input, or one network per view
 
 # ImageNet's per-channel mean and standard deviation, what torchvision's segmentation weights expect.
 SEGMENTER_MEAN = (0.485, 0.456, 0.406)
 SEGMENTER_STD = (0.229, 0.224, 0.225)
+
+
+def require(what: str, name: str, choices: tuple[str, ...]) -> None:
+    """Raise a ThetaSimError naming the choices unless ``name`` is one of them (``what``: "segmenter", "fusion")."""
+    if name not in choices:
+        raise ThetaSimError(f"unknown {what} {name!r}; choose one of {', '.join(choices)}")

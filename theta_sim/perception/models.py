@@ -22,8 +22,7 @@ from torch import nn
 
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import NUM_BINS, NUM_JOINTS
-
-from theta_sim.perception.architectures import FUSIONS, SEGMENTERS
+from theta_sim.perception.architectures import FUSIONS, SEGMENTERS, require
 
 VIEW_CHANNELS = 9
 
@@ -47,8 +46,7 @@ class AngleClassifier(nn.Module):
         super().__init__()
         from torchvision.models import mobilenet_v2
 
-        if fusion not in FUSIONS:
-            raise ThetaSimError(f"unknown fusion {fusion!r}; choose one of {', '.join(FUSIONS)}")
+        require("fusion", fusion, FUSIONS)
         self.width_mult, self.fusion = width_mult, fusion
         net = mobilenet_v2(weights=None, num_classes=NUM_JOINTS * NUM_BINS, width_mult=width_mult, dropout=dropout)
         if fusion == "stack":
@@ -87,8 +85,7 @@ class Segmenter(nn.Module):
         super().__init__()
         from torchvision.models import segmentation
 
-        if kind not in SEGMENTERS:
-            raise ThetaSimError(f"unknown segmenter {kind!r}; choose one of {', '.join(SEGMENTERS)}")
+        require("segmenter", kind, SEGMENTERS)
         self.kind = kind
         if kind == "lraspp-small":
             self.net = _lraspp_small(num_classes=2)
@@ -113,17 +110,25 @@ class Segmenter(nn.Module):
         layer1 and layer2 (DeepLabV3 dilates the rest, which stays at stride 8); for MobileNetV3-Large the blocks
         up to torchvision's low-level tap for LR-ASPP. Found with a probe in eval mode, so the BatchNorm
         statistics stay untouched."""
-        backbone, probe, prefixes = self.net.backbone, torch.zeros(1, 3, 64, 64), []
-        was_training = backbone.training
-        backbone.eval()
-        with torch.no_grad():
-            for name, layer in backbone.named_children():
-                probe = layer(probe)
-                prefixes.append(f"net.backbone.{name}.")
-                if 64 // probe.shape[2] >= 8:
-                    break
-        backbone.train(was_training)
+        prefixes = []
+        for name, stride, _ in _output_strides(self.net.backbone):
+            prefixes.append(f"net.backbone.{name}.")
+            if stride >= 8:
+                break
         return tuple(prefixes)
+
+
+def _output_strides(layers: nn.Module) -> list[tuple[str, int, int]]:
+    """(name, output stride, channels) after each child of ``layers``, run in order on a 64x64 probe in eval mode
+    (so the BatchNorm statistics stay untouched)."""
+    probe, found, was_training = torch.zeros(1, 3, 64, 64), [], layers.training
+    layers.eval()
+    with torch.no_grad():
+        for name, layer in layers.named_children():
+            probe = layer(probe)
+            found.append((name, 64 // probe.shape[2], probe.shape[1]))
+    layers.train(was_training)
+    return found
 
 
 class _LowAndHigh(nn.Sequential):
@@ -154,18 +159,12 @@ def _lraspp_small(num_classes: int) -> nn.Module:
     from torchvision.models.segmentation import LRASPP
 
     blocks = mobilenet_v3_small(weights=None, dilated=True).features
-    # find the strides and channels by running a probe (in eval mode, so the BatchNorm statistics stay untouched)
-    side, probe, low, low_channels = 64, torch.zeros(1, 3, 64, 64), None, None
-    blocks.eval()
-    with torch.no_grad():
-        for index, block in enumerate(blocks):
-            probe = block(probe)
-            if side // probe.shape[2] == 8:
-                low, low_channels = index, probe.shape[1]
-    blocks.train()
-    if low is None:
+    strides = _output_strides(blocks)
+    at_8 = [(int(name), channels) for name, stride, channels in strides if stride == 8]
+    if not at_8:
         raise ThetaSimError("MobileNetV3-Small has no block at output stride 8 (torchvision changed it?)")
-    return LRASPP(_LowAndHigh(blocks, low), low_channels, probe.shape[1], num_classes)
+    low, low_channels = at_8[-1]
+    return LRASPP(_LowAndHigh(blocks, low), low_channels, strides[-1][2], num_classes)
 
 
 def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ...] = ()) -> list[str]:
@@ -174,7 +173,8 @@ def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ..
 
     torchvision's files are keyed by the bare model (``features.0.0.weight``); ours wrap it in ``net.``, so both
     spellings are accepted, and a classification network's names for a segmenter's backbone
-    (``net.backbone.0.0.weight``). A first convolution of another channel count (3 for ImageNet) is skipped, not forced.
+    (``net.backbone.0.0.weight``). A first convolution of another channel count (3 for ImageNet) is skipped, not
+    forced.
     """
     import pickle
 

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import angle_to_bin
-from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS
+from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
 from theta_sim.perception.bins import TEMPERATURE
 from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
 from theta_sim.perception.models import AngleClassifier, Segmenter
@@ -87,10 +87,8 @@ class TrainConfig:
             raise ThetaSimError("epochs and batch must be >= 1 and lr > 0")
         if self.schedule not in SCHEDULES:
             raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
-        if self.segmenter not in SEGMENTERS:
-            raise ThetaSimError(f"unknown segmenter {self.segmenter!r}; choose one of {', '.join(SEGMENTERS)}")
-        if self.fusion not in FUSIONS:
-            raise ThetaSimError(f"unknown fusion {self.fusion!r}; choose one of {', '.join(FUSIONS)}")
+        require("segmenter", self.segmenter, SEGMENTERS)
+        require("fusion", self.fusion, FUSIONS)
         if self.angle_loss < 0 or self.keypoint_loss < 0:
             raise ThetaSimError(f"angle_loss and keypoint_loss must be >= 0, not {self.angle_loss}, "
                                 f"{self.keypoint_loss}")
