@@ -118,6 +118,24 @@ def test_views_fusion_runs_each_view_alone_and_exports(tmp_path):
         AngleClassifier(0.35, fusion="late")
 
 
+def test_stem_fusion_keeps_the_views_apart_until_the_second_block(tmp_path):
+    from theta_sim.perception.export import export_onnx
+
+    torch.manual_seed(0)
+    model = AngleClassifier(0.35, fusion="stem").eval()
+    views = torch.rand(2, 9, 64, 64)
+    assert model(views).shape == (2, 15, 10)
+    stems = model.net.features[:2]
+    per_view = stems[1][1].out_channels // 3
+    changed = views.clone()
+    changed[:, 3:6] = torch.rand(2, 3, 64, 64)  # only the left view
+    difference = (stems(changed) - stems(views)).abs().amax(dim=(0, 2, 3))
+    assert difference[:per_view].max() == 0 and difference[2 * per_view:].max() == 0  # front's and right's stems
+    assert difference[per_view:2 * per_view].min() > 0  # the left view's stem
+    assert model(changed).sub(model(views)).abs().max() > 0  # and the views do meet further on
+    assert export_onnx(model, torch.rand(1, 9, 64, 64), tmp_path / "c.onnx", "views", "logits") < 1e-4
+
+
 def test_pretrained_weights_load_from_a_local_file_and_freeze(tmp_path):
     from torchvision.models import mobilenet_v2
 

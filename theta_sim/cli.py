@@ -597,8 +597,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="classifier: scale and shift each input by a few per cent at random")
     training.add_argument("--fusion", choices=architectures.FUSIONS, default="stack",
                           help="classifier: where the three views meet: stack (the paper's 9-channel first "
-                               "convolution) or views (one network shared by the views, their features joined "
-                               "before the last layer; beyond the paper); default %(default)s")
+                               "convolution), views (one network shared by the views, their features joined "
+                               "before the last layer) or stem (a first convolution and block of its own for "
+                               "each view, joined at the second block); the last two beyond the paper; default "
+                               "%(default)s")
     training.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
     training.add_argument("--max-samples", type=_at_least_one, metavar="N", help="use only the first N samples")
     training.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")

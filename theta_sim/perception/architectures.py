@@ -4,7 +4,8 @@ torch, so the CLI and live inference can name them without importing it (percept
 from theta_sim.errors import ThetaSimError
 
 SEGMENTERS = ("lraspp", "lraspp-small", "deeplabv3")  # LR-ASPP on MobileNetV3-Large / -Small; the paper's ResNet-50
-FUSIONS = ("stack", "views")  # where the three views meet: the paper's 9-channel input, or one network per view
+FUSIONS = ("stack", "views", "stem")  # where the three views meet: the paper's 9-channel input, one network per
+# view joined at the end, or a stem per view joined at the second block
 
 # ImageNet's per-channel mean and standard deviation, what torchvision's segmentation weights expect.
 SEGMENTER_MEAN = (0.485, 0.456, 0.406)

@@ -34,8 +34,11 @@ class AngleClassifier(nn.Module):
     - ``stack`` (the paper's): one network whose first convolution takes all 9 channels at once, so the three
       views are mixed pixel by pixel although they are not aligned (each sees the hand from another side);
     - ``views``: one shared 3-channel MobileNetV2 runs on each view, and the three pooled feature vectors are
-      concatenated before the linear layer, so every view keeps its own features up to the end. The input is the
-      same 9-channel tensor either way, so the policy's interface does not change.
+      concatenated before the linear layer, so every view keeps its own features up to the end;
+    - ``stem``: the paper's network, but each view has a stem of its own (first convolution and first block, as
+      grouped convolutions with one group per view, each as wide as a single image's stem), so the views meet at
+      the second block's expansion instead of being mixed pixel by pixel in 24 channels at the input.
+    The input is the same 9-channel tensor in every case, so the policy's interface does not change.
 
     ``keypoints`` > 0 adds, for training only, a read-out of that many 3-D hand keypoints from the pooled features
     (beyond the paper: TrainConfig.keypoint_loss).
@@ -53,6 +56,8 @@ class AngleClassifier(nn.Module):
             first = net.features[0][0]
             net.features[0][0] = nn.Conv2d(VIEW_CHANNELS, first.out_channels, first.kernel_size, first.stride,
                                            first.padding, bias=False)
+        elif fusion == "stem":
+            _give_each_view_a_stem(net)
         else:
             views = VIEW_CHANNELS // 3
             net.classifier[-1] = nn.Linear(views * net.last_channel, NUM_JOINTS * NUM_BINS)
@@ -65,7 +70,7 @@ class AngleClassifier(nn.Module):
         """(batch, 15, 10) bin logits; with ``with_keypoints`` also the (batch, keypoints, 3) read-out (DDP needs
         both from one forward call)."""
         batch = views.shape[0]
-        if self.fusion == "stack":
+        if self.fusion != "views":
             pooled = nn.functional.adaptive_avg_pool2d(self.net.features(views), 1).flatten(1)
         else:
             features = self.net.features(views.reshape(batch * 3, 3, views.shape[2], views.shape[3]))
@@ -76,6 +81,29 @@ class AngleClassifier(nn.Module):
         if self.keypoints is None:
             raise ThetaSimError("this classifier was built without a keypoint read-out")
         return logits, self.keypoints(pooled).view(batch, -1, 3)
+
+
+def _give_each_view_a_stem(net: nn.Module) -> None:
+    """Replace MobileNetV2's first convolution and first block by three of each, one per view, as grouped
+    convolutions (groups = 3, in stack_views' channel order), each as wide as the single-image network's; the
+    second block's expansion then reads all three stems and keeps the single-image network's hidden width."""
+    from torchvision.models.mobilenetv2 import InvertedResidual
+    from torchvision.ops.misc import Conv2dNormActivation
+
+    views = VIEW_CHANNELS // 3
+    first, block = net.features[0][0], net.features[1]
+    stem, mid = first.out_channels, block.out_channels
+    second = net.features[2]
+    net.features[0] = Conv2dNormActivation(VIEW_CHANNELS, views * stem, stride=first.stride[0], groups=views,
+                                           norm_layer=nn.BatchNorm2d, activation_layer=nn.ReLU6)
+    # the first block has no expansion: a depthwise 3x3 and a linear pointwise projection (Sandler et al. 2018,
+    # Table 2, t = 1), here the projection grouped by view
+    net.features[1] = nn.Sequential(
+        Conv2dNormActivation(views * stem, views * stem, stride=1, groups=views * stem, norm_layer=nn.BatchNorm2d,
+                             activation_layer=nn.ReLU6),
+        nn.Conv2d(views * stem, views * mid, 1, groups=views, bias=False), nn.BatchNorm2d(views * mid))
+    hidden = second.conv[0][0].out_channels  # what the single-image network expands its stem's output to
+    net.features[2] = InvertedResidual(views * mid, second.out_channels, second.stride, hidden / (views * mid))
 
 
 class Segmenter(nn.Module):
