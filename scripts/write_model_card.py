@@ -73,8 +73,10 @@ def write_card(args: argparse.Namespace) -> None:
     else:
         masks = "with the segmenter's own masks, as at inference"
     notes = "\n" + args.notes.read_text().strip() + "\n" if args.notes else ""
-    fusion = ("one 3-channel network shared by the three views, their pooled features joined (fusion \"views\")"
-              if meta["classifier"].get("fusion") == "views" else "9 channels")
+    fusion = {"views": "one 3-channel network shared by the three views, their pooled features joined (fusion "
+                       "\"views\")",
+              "stem": "9 channels, a first convolution and block of its own for each view (fusion \"stem\")"
+              }.get(meta["classifier"].get("fusion"), "9 channels")
     last = {m: h[-1] for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
 
