@@ -39,9 +39,24 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("data", type=Path)
     parser.add_argument("--policy", help="policy folder or shipped name (default: the shipped policy)")
-    parser.add_argument("--max-samples", type=int, metavar="N", help="only the first N samples")
+    parser.add_argument("--max-samples", type=_at_least_one, metavar="N", help="only the first N samples")
     args = parser.parse_args()
     return exit_status(report, args, prog=Path(__file__).name)
+
+
+def _at_least_one(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, not {text!r}")
+    return int(text)
+
+
+def _read_rgb(path: Path):
+    import cv2
+
+    image = cv2.imread(str(path))
+    if image is None:
+        raise ThetaSimError(f"{path}: missing or unreadable image")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def views_seeing(root: Path) -> dict[str, np.ndarray]:
@@ -60,7 +75,6 @@ def views_seeing(root: Path) -> dict[str, np.ndarray]:
 
 
 def report(args: argparse.Namespace) -> None:
-    import cv2
     from tqdm import tqdm
 
     policy = Policy(args.policy)
@@ -70,8 +84,7 @@ def report(args: argparse.Namespace) -> None:
     for record in tqdm(records, desc="predicting", unit="sample"):
         if record.sample_id not in seen_by:
             raise ThetaSimError(f"{args.data / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
-        views = {name: cv2.cvtColor(cv2.imread(str(args.data / view)), cv2.COLOR_BGR2RGB)
-                 for name, view in zip(CAMERA_NAMES, record.views)}
+        views = {name: _read_rgb(args.data / view) for name, view in zip(CAMERA_NAMES, record.views)}
         errors.append(np.abs(policy.predict(views).angles - np.array(record.angles)))
         seen.append(seen_by[record.sample_id])
         random.append(record.gesture_id == RANDOM_POSE_GESTURE_ID)

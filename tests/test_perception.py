@@ -132,6 +132,8 @@ def test_stem_fusion_keeps_the_views_apart_until_the_second_block(tmp_path):
     difference = (stems(changed) - stems(views)).abs().amax(dim=(0, 2, 3))
     assert difference[:per_view].max() == 0 and difference[2 * per_view:].max() == 0  # front's and right's stems
     assert difference[per_view:2 * per_view].min() > 0  # the left view's stem
+    single = AngleClassifier(0.35).net.features[2].conv[0][0].out_channels
+    assert model.net.features[2].conv[0][0].out_channels == single  # the views meet at the single-image width
     assert model(changed).sub(model(views)).abs().max() > 0  # and the views do meet further on
     assert export_onnx(model, torch.rand(1, 9, 64, 64), tmp_path / "c.onnx", "views", "logits") < 1e-4
 
@@ -149,6 +151,9 @@ def test_pretrained_weights_load_from_a_local_file_and_freeze(tmp_path):
     assert torch.equal(model.net.features[1].conv[0][0].weight, imagenet_like.features[1].conv[0][0].weight)
     assert not model.net.features[1].conv[0][0].weight.requires_grad
     assert model.net.features[2].conv[0][0].weight.requires_grad
+    # a prefix over a layer the file could not fill (the 9-channel first convolution) leaves that layer learning
+    load_pretrained(model, path, freeze_prefixes=("net.features.0.",))
+    assert model.net.features[0][0].weight.requires_grad and not model.net.features[0][1].weight.requires_grad
     (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
     with pytest.raises(ThetaSimError, match="cannot read pretrained weights"):
         load_pretrained(model, tmp_path / "junk.pth")

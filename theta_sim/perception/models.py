@@ -2,7 +2,8 @@
 
 - The classifier: torchvision ``mobilenet_v2`` with a 9-channel first convolution (three RGB views, stack_views'
   layout) and logits shaped (batch, 15, 10): 15 joints x 10 angle bins (paper, Sec. III-C); or, beyond the
-  paper, the same network shared by the three views with their features fused before the last layer.
+  paper, the same network shared by the three views with their features fused before the last layer, or the
+  paper's network with a stem of its own for each view.
 - The segmenter: binary hand / background. ``deeplabv3_resnet50`` as in the paper, or ``lraspp_mobilenet_v3_large``,
   the light variant fit for real time on a CPU, or LR-ASPP on ``mobilenet_v3_small`` (``lraspp-small``), lighter
   still: torchvision builds LR-ASPP only on the large backbone, Howard et al. (2019, "Searching for MobileNetV3",
@@ -37,7 +38,8 @@ class AngleClassifier(nn.Module):
       concatenated before the linear layer, so every view keeps its own features up to the end;
     - ``stem``: the paper's network, but each view has a stem of its own (first convolution and first block, as
       grouped convolutions with one group per view, each as wide as a single image's stem), so the views meet at
-      the second block's expansion instead of being mixed pixel by pixel in 24 channels at the input.
+      the second block's expansion instead of being mixed pixel by pixel at the input (at width 0.75 the stacked
+      network has 24 channels there for all three views, this one 24 for each).
     The input is the same 9-channel tensor in every case, so the policy's interface does not change.
 
     ``keypoints`` > 0 adds, for training only, a read-out of that many 3-D hand keypoints from the pooled features
@@ -197,7 +199,8 @@ def _lraspp_small(num_classes: int) -> nn.Module:
 
 def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ...] = ()) -> list[str]:
     """Load a local state-dict file into ``model`` where names and shapes match (the rest keep their init), then
-    freeze parameters whose names start with one of ``freeze_prefixes``. Returns the names loaded.
+    freeze the loaded parameters whose names start with one of ``freeze_prefixes`` (one that kept its init is left
+    to learn). Returns the names loaded.
 
     torchvision's files are keyed by the bare model (``features.0.0.weight``); ours wrap it in ``net.``, so both
     spellings are accepted, and a classification network's names for a segmenter's backbone
@@ -224,6 +227,8 @@ def load_pretrained(model: nn.Module, path: Path, freeze_prefixes: tuple[str, ..
         raise ThetaSimError(f"{path}: no tensor matches this model's names and shapes (is it the right model?)")
     model.load_state_dict(loaded, strict=False)
     for name, parameter in model.named_parameters():
-        if any(name.startswith(prefix) for prefix in freeze_prefixes):
+        # only what the file set: a layer that kept its random init (the 9-channel first convolution, a view's
+        # own stem) must still learn
+        if name in loaded and any(name.startswith(prefix) for prefix in freeze_prefixes):
             parameter.requires_grad_(False)
     return sorted(loaded)
