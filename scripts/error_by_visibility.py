@@ -14,17 +14,18 @@ set, not a held-out test set.
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
+from theta_sim.cli import at_least_one
 from theta_sim.dataset.labels import load_labels
-from theta_sim.dataset.layout import KEYPOINT_COLUMNS, KEYPOINTS_CSV, RANDOM_POSE_GESTURE_ID
+from theta_sim.dataset.layout import KEYPOINTS_CSV, RANDOM_POSE_GESTURE_ID, read_keypoint_visibility
 from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.joints import JOINT_NAMES, LEVELS
 from theta_sim.operator.layout import FINGER_KEYPOINT_PREFIX, KEYPOINT_NAMES
+from theta_sim.perception.evaluate import read_views
 from theta_sim.perception.policy import Policy
 from theta_sim.twin.cameras import CAMERA_NAMES
 
@@ -39,39 +40,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("data", type=Path)
     parser.add_argument("--policy", help="policy folder or shipped name (default: the shipped policy)")
-    parser.add_argument("--max-samples", type=_at_least_one, metavar="N", help="only the first N samples")
+    parser.add_argument("--max-samples", type=at_least_one, metavar="N", help="only the first N samples")
     args = parser.parse_args()
     return exit_status(report, args, prog=Path(__file__).name)
 
 
-def _at_least_one(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, not {text!r}")
-    return int(text)
-
-
-def _read_rgb(path: Path):
-    import cv2
-
-    image = cv2.imread(str(path))
-    if image is None:
-        raise ThetaSimError(f"{path}: missing or unreadable image")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-
-
 def views_seeing(root: Path) -> dict[str, np.ndarray]:
     """Per sample id, (15,) how many views see the keypoint each joint (JOINT_NAMES order) moves."""
-    path = root / KEYPOINTS_CSV
-    if not path.is_file():
-        raise ThetaSimError(f"{path}: no keypoints (only operator-hand renders have them)")
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != KEYPOINT_COLUMNS:
-            raise ThetaSimError(f"{path}: the header is not the keypoint columns of docs/dataset.md")
-        columns = [[f"{view}_{MOVED_KEYPOINT[digit][LEVELS.index(level)]}_visible" for view in CAMERA_NAMES]
-                   for digit, level in (joint.split("_") for joint in JOINT_NAMES)]
-        return {row["sample_id"]: np.array([sum(row[c] == "1" for c in joint) for joint in columns])
-                for row in reader}
+    moved = [MOVED_KEYPOINT[digit][LEVELS.index(level)] for digit, level in (j.split("_") for j in JOINT_NAMES)]
+    return {sample_id: np.array([sum(views[view][k] for view in CAMERA_NAMES) for k in moved])
+            for sample_id, views in read_keypoint_visibility(root).items()}
 
 
 def report(args: argparse.Namespace) -> None:
@@ -84,8 +62,7 @@ def report(args: argparse.Namespace) -> None:
     for record in tqdm(records, desc="predicting", unit="sample"):
         if record.sample_id not in seen_by:
             raise ThetaSimError(f"{args.data / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
-        views = {name: _read_rgb(args.data / view) for name, view in zip(CAMERA_NAMES, record.views)}
-        errors.append(np.abs(policy.predict(views).angles - np.array(record.angles)))
+        errors.append(np.abs(policy.predict(read_views(args.data, record)).angles - np.array(record.angles)))
         seen.append(seen_by[record.sample_id])
         random.append(record.gesture_id == RANDOM_POSE_GESTURE_ID)
     errors, seen, random = np.array(errors), np.array(seen), np.array(random)
@@ -100,11 +77,9 @@ def report(args: argparse.Namespace) -> None:
         print(f"| joints | {counts} |\n|---|" + "---:|" * 4)
         for name, columns in (("all", np.ones(len(JOINT_NAMES), bool)),
                               *((level.upper() + "s", levels == level) for level in LEVELS)):
-            cells = []
-            for count in range(4):
-                chosen = (seen[rows][:, columns] == count)
-                cells.append(f"{chosen.mean() * 100:.0f} % / {errors[rows][:, columns][chosen].mean():.1f}"
-                             if chosen.any() else "-")
+            kind_seen, kind_errors = seen[rows][:, columns], errors[rows][:, columns]
+            cells = [f"{(kind_seen == n).mean() * 100:.0f} % / {kind_errors[kind_seen == n].mean():.1f}"
+                     if (kind_seen == n).any() else "-" for n in range(4)]
             print(f"| {name} | " + " | ".join(cells) + " |")
 
 

@@ -170,8 +170,8 @@ def _parse_shard(text: str) -> tuple[int, int]:
     return part, parts
 
 
-def _at_least_one(text: str) -> int:
-    """argparse type: a whole number >= 1 (a count of samples)."""
+def at_least_one(text: str) -> int:
+    """argparse type: a whole number >= 1 (a count of samples; scripts/ use it too)."""
     try:
         value = int(text)
     except ValueError:
@@ -602,7 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "each view, joined at the second block); the last two beyond the paper; default "
                                "%(default)s")
     training.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
-    training.add_argument("--max-samples", type=_at_least_one, metavar="N", help="use only the first N samples")
+    training.add_argument("--max-samples", type=at_least_one, metavar="N", help="use only the first N samples")
     training.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
     training.add_argument("--quiet", action="store_true", help="no progress bars")
     training.set_defaults(run=cmd_train)
@@ -617,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--data", type=Path, required=True, metavar="DIR", help="dataset root")
     evaluation.add_argument("--json", action="store_true", help="print exactly one JSON object")
     evaluation.add_argument("--confusion", type=Path, metavar="PNG", help="write the bin confusion matrix")
-    evaluation.add_argument("--max-samples", type=_at_least_one, metavar="N", help="only the first N samples")
+    evaluation.add_argument("--max-samples", type=at_least_one, metavar="N", help="only the first N samples")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluation.set_defaults(run=cmd_evaluate)
 

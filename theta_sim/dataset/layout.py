@@ -104,9 +104,9 @@ def read_label_dicts(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float], ...]]:
-    """Each sample's 21 keypoints in the rig frame (metres, KEYPOINT_NAMES order) from ``root``'s keypoints.csv,
-    by sample id. A missing file, a foreign header or a cell that is not a number is one clear error."""
+def _keypoint_rows(root: Path) -> tuple[Path, list[list[str]]]:
+    """``root``'s keypoints.csv and its rows of cells (header checked): one clear error for a missing file or a
+    foreign header."""
     path = Path(root) / KEYPOINTS_CSV
     try:
         with open(path, newline="") as handle:
@@ -114,10 +114,21 @@ def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float]
             header = next(reader, None)
             rows = [cells for cells in reader if cells]
     except OSError as error:
-        raise ThetaSimError(f"{path}: cannot read the keypoints ({error.strerror}); only operator-hand renders "
+        raise ThetaSimError(f"{path}: no keypoints to read ({error.strerror}); only operator-hand renders "
                             f"have them") from None
     if header is None or tuple(header) != KEYPOINT_COLUMNS:
         raise ThetaSimError(f"{path}: the header is not the keypoint columns of docs/dataset.md")
+    return path, rows
+
+
+def _short_row(path: Path, line: int, cells: list[str]) -> ThetaSimError:
+    return ThetaSimError(f"{path} line {line}: {len(cells)} cells, the header has {len(KEYPOINT_COLUMNS)}")
+
+
+def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float], ...]]:
+    """Each sample's 21 keypoints in the rig frame (metres, KEYPOINT_NAMES order) from ``root``'s keypoints.csv,
+    by sample id. A missing file, a foreign header or a cell that is not a number is one clear error."""
+    path, rows = _keypoint_rows(root)
     points = {}
     for line, cells in enumerate(rows, start=2):
         try:
@@ -125,9 +136,23 @@ def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float]
         except ValueError:
             raise ThetaSimError(f"{path} line {line}: a 3-D keypoint cell is not a number") from None
         if len(values) != len(KEYPOINT_3D_COLUMNS):
-            raise ThetaSimError(f"{path} line {line}: {len(cells)} cells, the header has {len(header)}")
+            raise _short_row(path, line, cells)
         points[cells[0]] = tuple(tuple(values[i:i + 3]) for i in range(0, len(values), 3))
     return points
+
+
+def read_keypoint_visibility(root: Path) -> dict[str, dict[str, dict[str, bool]]]:
+    """Per sample id, per view (CAMERA_NAMES), per keypoint (KEYPOINT_NAMES): whether the renderer found it
+    unoccluded in that view, from ``root``'s keypoints.csv."""
+    path, rows = _keypoint_rows(root)
+    column = {name: i for i, name in enumerate(KEYPOINT_COLUMNS)}
+    visible = {}
+    for line, cells in enumerate(rows, start=2):
+        if len(cells) != len(KEYPOINT_COLUMNS):
+            raise _short_row(path, line, cells)
+        visible[cells[0]] = {view: {k: cells[column[f"{view}_{k}_visible"]] == "1" for k in KEYPOINT_NAMES}
+                             for view in CAMERA_NAMES}
+    return visible
 
 
 def write_manifest(path: Path, manifest: dict) -> Path:

@@ -17,25 +17,31 @@ from theta_sim.twin.cameras import CAMERA_NAMES
 
 def evaluate(policy: Policy, root: Path, max_samples: int | None = None, progress: bool = True):
     """(metrics dict, confusion matrix) of ``policy`` on the dataset at ``root``."""
-    import cv2
-
     records = load_labels(root).records[:max_samples]
     if not records:
         raise ThetaSimError(f"dataset {root} has no samples to evaluate")
     truth, bins, angles = [], [], []
     for record in tqdm(records, desc=f"evaluating on {Path(root).name}", unit="sample", disable=not progress):
-        views = {}
-        for name, relative in zip(CAMERA_NAMES, record.views):
-            image = cv2.imread(str(Path(root) / relative), cv2.IMREAD_COLOR)
-            if image is None:
-                raise ThetaSimError(f"{Path(root) / relative}: missing or unreadable image")
-            views[name] = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-        prediction = policy.predict(views)
+        prediction = policy.predict(read_views(root, record))
         truth.append(record.angles)
         bins.append(prediction.bins)
         angles.append(prediction.angles)
     truth = np.array(truth)
     return angle_metrics(truth, np.array(bins), np.array(angles)), confusion(angle_to_bin(truth), np.array(bins))
+
+
+def read_views(root: Path, record) -> dict[str, np.ndarray]:
+    """A labels.csv record's three views as RGB uint8 by camera name, as Policy.predict takes them; a missing or
+    unreadable image is one clear error."""
+    import cv2
+
+    views = {}
+    for name, relative in zip(CAMERA_NAMES, record.views):
+        image = cv2.imread(str(Path(root) / relative), cv2.IMREAD_COLOR)
+        if image is None:
+            raise ThetaSimError(f"{Path(root) / relative}: missing or unreadable image")
+        views[name] = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return views
 
 
 def confusion_png(matrix: np.ndarray, path: Path) -> Path:
