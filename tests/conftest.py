@@ -65,3 +65,30 @@ def sim_hand():
 def recording_hand():
     with RecordingHand() as hand:
         yield hand
+
+
+# perception tests (test_perception, test_heatmaps): a tiny operator-hand render and a policy trained on it, made
+# once per session
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
+    from theta_sim.gestures import GESTURE_CSV
+    from theta_sim.render.randomization import RandomizationConfig
+
+    out = tmp_path_factory.mktemp("perception") / "data"
+    table = "\n".join(GESTURE_CSV.read_text().splitlines()[:4]) + "\n"
+    spec = RenderSpec(gesture_table=table, per_gesture=8, random_count=16, seed=3, width=48, height=48,
+                      settle_s=0.0, randomization=RandomizationConfig.for_hand("operator").to_dict(),
+                      software=software_versions())
+    render_dataset(out, spec, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_policy(tiny_data, tmp_path_factory):
+    from theta_sim.cli import main
+
+    out = tmp_path_factory.mktemp("policy") / "tiny"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--epochs", "2",
+                 "--batch", "8", "--width", "0.35", "--quiet"]) == 0
+    return out

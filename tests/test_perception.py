@@ -196,29 +196,6 @@ def test_a_file_that_is_no_checkpoint_is_one_clear_error(tmp_path):
         model_from_checkpoint(tmp_path / "foreign.pt")
 
 
-@pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory):
-    from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
-    from theta_sim.gestures import GESTURE_CSV
-    from theta_sim.render.randomization import RandomizationConfig
-
-    out = tmp_path_factory.mktemp("perception") / "data"
-    table = "\n".join(GESTURE_CSV.read_text().splitlines()[:4]) + "\n"
-    spec = RenderSpec(gesture_table=table, per_gesture=8, random_count=16, seed=3, width=48, height=48,
-                      settle_s=0.0, randomization=RandomizationConfig.for_hand("operator").to_dict(),
-                      software=software_versions())
-    render_dataset(out, spec, progress=False)
-    return out
-
-
-@pytest.fixture(scope="module")
-def tiny_policy(tiny_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("policy") / "tiny"
-    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--epochs", "2",
-                 "--batch", "8", "--width", "0.35", "--quiet"]) == 0
-    return out
-
-
 def test_training_lowers_the_loss_and_writes_its_records(tiny_policy):
     history = json.loads((tiny_policy / "metrics-classifier.json").read_text())
     assert len(history) == 2 and history[1]["train_loss"] < history[0]["train_loss"]
@@ -260,7 +237,7 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
     assert meta["segmenter"]["copied_from"] == "tiny"
     # What training cut is exactly what the policy cuts at inference.
     config = TrainConfig(crop_size=32, crop_masks=str(tiny_policy), max_samples=2)
-    views, masks, _, _ = load_crop_arrays([tiny_data], config, progress=False, workers=1)
+    views, masks, _, _, _ = load_crop_arrays([tiny_data], config, progress=False, workers=1)
     record = load_labels(tiny_data).records[1]
     images = {name: cv2.cvtColor(cv2.imread(str(tiny_data / rel)), cv2.COLOR_BGR2RGB)
               for name, rel in zip(("front", "left", "right"), record.views)}
