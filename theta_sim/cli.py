@@ -274,7 +274,8 @@ def cmd_train(args) -> None:
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
                            "angle_loss": args.angle_loss, "fusion": args.fusion,
-                           "keypoint_loss": args.keypoint_loss} if model == "classifier" else {}
+                           "keypoint_loss": args.keypoint_loss,
+                           "heatmap_loss": args.heatmap_loss} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -593,6 +594,11 @@ def build_parser() -> argparse.ArgumentParser:
                                "to the wrist, from each root's keypoints.csv) from the classifier's features, so "
                                "they must also say where each finger is; training only, the policy is unchanged "
                                "(beyond the paper; default %(default)s: off)")
+    training.add_argument("--heatmap-loss", type=float, default=0.0, metavar="W",
+                          help="classifier with --crop: add W x the error of a heat map per view of each of the "
+                               "hand's 21 keypoints (from keypoints.csv's pixels, moved into the crop), read out "
+                               "from the classifier's stride-8 and -16 features; training only, the policy is "
+                               "unchanged (beyond the paper; default %(default)s: off)")
     training.add_argument("--augment", action="store_true",
                           help="classifier: scale and shift each input by a few per cent at random")
     training.add_argument("--fusion", choices=architectures.FUSIONS, default="stack",

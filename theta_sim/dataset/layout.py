@@ -155,5 +155,22 @@ def read_keypoint_visibility(root: Path) -> dict[str, dict[str, dict[str, bool]]
     return visible
 
 
+def read_keypoint_pixels(root: Path) -> dict[str, list[list[tuple[float, float]]]]:
+    """Per sample id, per view (CAMERA_NAMES), each keypoint's pixel (u right, v down; KEYPOINT_NAMES order) in
+    that view's image, from ``root``'s keypoints.csv, hidden or not."""
+    path, rows = _keypoint_rows(root)
+    column = {name: i for i, name in enumerate(KEYPOINT_COLUMNS)}
+    pixels = {}
+    for line, cells in enumerate(rows, start=2):
+        if len(cells) != len(KEYPOINT_COLUMNS):
+            raise _short_row(path, line, cells)
+        try:
+            pixels[cells[0]] = [[(float(cells[column[f"{view}_{k}_u"]]), float(cells[column[f"{view}_{k}_v"]]))
+                                 for k in KEYPOINT_NAMES] for view in CAMERA_NAMES]
+        except ValueError:
+            raise ThetaSimError(f"{path} line {line}: a keypoint's pixel cell is not a number") from None
+    return pixels
+
+
 def write_manifest(path: Path, manifest: dict) -> Path:
     return write_atomic(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())

@@ -69,22 +69,29 @@ class HandCrop:
         pixels outside the hand black, the box's part outside the view black."""
         if image.shape[:2] != mask.shape:
             raise ThetaSimError(f"hand crop: image {image.shape[:2]} and mask {mask.shape} differ in size")
-        return self._cut(image, *_main_blobs_and_extent(mask))
+        mask, extent = _main_blobs_and_extent(mask)
+        return self._cut(image, mask, self._box(extent, mask.shape))
 
     def cut_upscaled(self, image: np.ndarray, small_mask: np.ndarray) -> np.ndarray:
         """:meth:`cut` with the mask found at a smaller size (the segmenter's): stray blobs are dropped and the
         hand's extent found at that size, where it costs a tenth, then the mask is scaled up to the image."""
+        return self.cut_upscaled_with_box(image, small_mask)[0]
+
+    def cut_upscaled_with_box(self, image: np.ndarray, small_mask: np.ndarray):
+        """:meth:`cut_upscaled` and the box it cut, (x0, y0, x1, y1) in ``image``'s pixels: training maps the
+        hand's keypoints into the cut with it."""
         height, width = image.shape[:2]
         small_mask, extent = _main_blobs_and_extent(small_mask)
         if extent is not None:
             sx, sy = width / small_mask.shape[1], height / small_mask.shape[0]
             extent = (extent[0] * sx, extent[1] * sy, extent[2] * sx, extent[3] * sy)
-        return self._cut(image, upscale_mask(small_mask, width, height), extent)
+        box = self._box(extent, (height, width))
+        return self._cut(image, upscale_mask(small_mask, width, height), box), box
 
-    def _cut(self, image: np.ndarray, mask: np.ndarray, extent) -> np.ndarray:
+    def _cut(self, image: np.ndarray, mask: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
         import cv2
 
-        x0, y0, x1, y1 = self._box(extent, mask.shape)
+        x0, y0, x1, y1 = box
         height, width = mask.shape
         canvas = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
         sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)

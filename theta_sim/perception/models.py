@@ -43,11 +43,13 @@ class AngleClassifier(nn.Module):
     The input is the same 9-channel tensor in every case, so the policy's interface does not change.
 
     ``keypoints`` > 0 adds, for training only, a read-out of that many 3-D hand keypoints from the pooled features
-    (beyond the paper: TrainConfig.keypoint_loss).
+    (beyond the paper: TrainConfig.keypoint_loss). ``heatmaps`` > 0 adds, for training only, a read-out of that
+    many keypoint heat maps per view from the stride-8 and stride-16 features (TrainConfig.heatmap_loss,
+    theta_sim.perception.heatmaps).
     """
 
     def __init__(self, width_mult: float = 1.0, dropout: float = 0.2, fusion: str = "stack",
-                 keypoints: int = 0) -> None:
+                 keypoints: int = 0, heatmaps: int = 0) -> None:
         super().__init__()
         from torchvision.models import mobilenet_v2
 
@@ -67,22 +69,68 @@ class AngleClassifier(nn.Module):
         # training only: a linear read-out of the same pooled features, so the features must also place the hand's
         # keypoints; inference (and the ONNX export) never runs it
         self.keypoints = nn.Linear(net.classifier[-1].in_features, 3 * keypoints) if keypoints else None
+        self.heatmaps = None
+        if heatmaps:
+            fine, coarse = (net.features[i].out_channels for i in HEATMAP_TAPS)
+            maps = heatmaps if fusion == "views" else 3 * heatmaps  # a shared network sees one view at a time
+            self.heatmaps = _HeatmapHead(fine, coarse, maps)
 
-    def forward(self, views: torch.Tensor, with_keypoints: bool = False):
-        """(batch, 15, 10) bin logits; with ``with_keypoints`` also the (batch, keypoints, 3) read-out (DDP needs
-        both from one forward call)."""
+    def forward(self, views: torch.Tensor, with_keypoints: bool = False, with_heatmaps: bool = False):
+        """(batch, 15, 10) bin logits; with ``with_keypoints`` and / or ``with_heatmaps`` a tuple of the logits and
+        the (batch, keypoints, 3) read-out and / or the (batch, 3 views, keypoints, h, w) heat-map logits, in that
+        order (DDP needs everything from one forward call)."""
         batch = views.shape[0]
-        if self.fusion != "views":
-            pooled = nn.functional.adaptive_avg_pool2d(self.net.features(views), 1).flatten(1)
+        if self.fusion == "views":
+            views = views.reshape(batch * 3, 3, views.shape[2], views.shape[3])
+        if with_heatmaps:
+            if self.heatmaps is None:
+                raise ThetaSimError("this classifier was built without a heat-map read-out")
+            features, taps = _features_and_taps(self.net.features, views, HEATMAP_TAPS)
+            maps = self.heatmaps(*taps)
+            maps = maps.view(batch, 3, -1, *maps.shape[2:])
         else:
-            features = self.net.features(views.reshape(batch * 3, 3, views.shape[2], views.shape[3]))
-            pooled = nn.functional.adaptive_avg_pool2d(features, 1).reshape(batch, -1)  # the 3 views side by side
+            features = self.net.features(views)
+        pooled = nn.functional.adaptive_avg_pool2d(features, 1).reshape(batch, -1)  # "views": side by side
         logits = self.net.classifier(pooled).view(batch, NUM_JOINTS, NUM_BINS)
-        if not with_keypoints:
+        if not (with_keypoints or with_heatmaps):
             return logits
-        if self.keypoints is None:
-            raise ThetaSimError("this classifier was built without a keypoint read-out")
-        return logits, self.keypoints(pooled).view(batch, -1, 3)
+        extras = (logits,)
+        if with_keypoints:
+            if self.keypoints is None:
+                raise ThetaSimError("this classifier was built without a keypoint read-out")
+            extras += (self.keypoints(pooled).view(batch, -1, 3),)
+        return extras + (maps,) if with_heatmaps else extras
+
+
+# MobileNetV2's blocks whose outputs the heat maps read: the last at output stride 8 and the last at 16 (Sandler et
+# al. 2018, Table 2: blocks 4-6 at stride 8, 7-13 at 16); at a 96x96 input, 12x12 and 6x6 maps
+HEATMAP_TAPS = (6, 13)
+
+
+def _features_and_taps(blocks: nn.Sequential, image: torch.Tensor, taps: tuple[int, ...]):
+    """``blocks``' output and, in ``taps``' order, the outputs of the blocks they name."""
+    found = {}
+    for index, block in enumerate(blocks):
+        image = block(image)
+        if index in taps:
+            found[index] = image
+    return image, [found[index] for index in taps]
+
+
+class _HeatmapHead(nn.Module):
+    """Heat-map logits at the fine features' resolution: the coarse features scaled up and joined to the fine,
+    a 3x3 convolution, then one 1x1 output channel per map."""
+
+    def __init__(self, fine: int, coarse: int, maps: int, hidden: int = 64) -> None:
+        super().__init__()
+        from torchvision.ops.misc import Conv2dNormActivation
+
+        self.mix = Conv2dNormActivation(fine + coarse, hidden, kernel_size=3, activation_layer=nn.ReLU6)
+        self.out = nn.Conv2d(hidden, maps, 1)
+
+    def forward(self, fine: torch.Tensor, coarse: torch.Tensor) -> torch.Tensor:
+        coarse = nn.functional.interpolate(coarse, size=fine.shape[2:], mode="bilinear", align_corners=False)
+        return self.out(self.mix(torch.cat([fine, coarse], dim=1)))
 
 
 def _give_each_view_a_stem(net: nn.Module) -> None:

@@ -213,4 +213,10 @@ def classifier_views(originals: list[np.ndarray], resized: list[np.ndarray], mas
     original view cut around its hand (the mask scaled up to it). Training builds its inputs with this too."""
     if crop is None:
         return [np.where(mask[..., None], image, 0).astype(np.uint8) for mask, image in zip(masks, resized)]
-    return [crop.cut_upscaled(view, mask) for mask, view in zip(masks, originals)]
+    return classifier_crops_with_boxes(originals, masks, crop)[0]
+
+
+def classifier_crops_with_boxes(originals: list[np.ndarray], masks: list[np.ndarray], crop: HandCrop):
+    """classifier_views with a crop, and the three boxes it cut ((x0, y0, x1, y1) in each original's pixels)."""
+    cut = [crop.cut_upscaled_with_box(view, mask) for mask, view in zip(masks, originals)]
+    return [image for image, _ in cut], [box for _, box in cut]

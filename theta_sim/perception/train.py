@@ -48,7 +48,7 @@ KEYPOINT_BETA = 0.05  # smooth L1 turns quadratic within 5 mm (in KEYPOINT_UNIT_
 # does not care which --segmenter was given, a segmenter's not which --width).
 _ONLY_FOR = {"segmenter": ("segmenter",),
              "classifier": ("width_mult", "crop_size", "crop_margin", "crop_masks", "augment", "angle_loss",
-                            "fusion", "keypoint_loss")}
+                            "fusion", "keypoint_loss", "heatmap_loss")}
 
 
 def _applying(model: str, settings: dict) -> dict:
@@ -79,6 +79,8 @@ class TrainConfig:
     fusion: str = "stack"  # classifier: where the views meet (models.FUSIONS; stack = the paper's 9-channel input)
     keypoint_loss: float = 0.0  # classifier: weight of the auxiliary term placing the hand's 3-D keypoints (beyond
     # the paper; needs each root's keypoints.csv, which operator-hand renders have)
+    heatmap_loss: float = 0.0  # classifier with crop_size: weight of the auxiliary term drawing each keypoint's
+    # heat map in each view's crop (theta_sim.perception.heatmaps; needs keypoints.csv too)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -89,9 +91,11 @@ class TrainConfig:
             raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
         require("segmenter", self.segmenter, SEGMENTERS)
         require("fusion", self.fusion, FUSIONS)
-        if self.angle_loss < 0 or self.keypoint_loss < 0:
-            raise ThetaSimError(f"angle_loss and keypoint_loss must be >= 0, not {self.angle_loss}, "
-                                f"{self.keypoint_loss}")
+        if min(self.angle_loss, self.keypoint_loss, self.heatmap_loss) < 0:
+            raise ThetaSimError(f"angle_loss, keypoint_loss and heatmap_loss must be >= 0, not {self.angle_loss}, "
+                                f"{self.keypoint_loss}, {self.heatmap_loss}")
+        if self.heatmap_loss and self.crop_size is None:
+            raise ThetaSimError("heatmap_loss draws the keypoints in the hand crops: it needs a crop_size")
         if self.crop_masks is not None and self.crop_size is None:
             raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
 
@@ -115,7 +119,8 @@ def is_validation(sample_id: str, root: Path) -> bool:
 
 def load_arrays(roots: list[Path], size: tuple[int, int], max_samples: int | None = None, progress: bool = True):
     """All samples of ``roots`` in memory as uint8 arrays: views (N, 9, H, W), masks (N, 3, H, W), angles (N, 15),
-    and a validation flag per sample. Decoding once keeps the epochs fast on a small CPU."""
+    a validation flag per sample, and no crop boxes (None; see load_crop_arrays). Decoding once keeps the epochs
+    fast on a small CPU."""
     from theta_sim.dataset.torch_dataset import ThetaDataset
 
     dataset = ThetaDataset(roots, size=size, with_masks=True)
@@ -130,7 +135,7 @@ def load_arrays(roots: list[Path], size: tuple[int, int], max_samples: int | Non
         masks[i] = item["mask"].numpy().astype(np.uint8)
         angles[i] = item["angles"].numpy()
         validation[i] = is_validation(item["sample_id"], dataset.samples[i].root)
-    return views, masks, angles, validation
+    return views, masks, angles, validation, None
 
 
 _worker_segmenter = None  # per worker process of load_crop_arrays: the HandSegmenter that masks the views
@@ -167,12 +172,13 @@ def _imread(path: Path, flags: int) -> np.ndarray:
     return image
 
 
-def _crop_sample(task) -> np.ndarray:
-    """(9, size, size) uint8: one sample's three views masked and cut around the hand, as a policy would feed them."""
+def _crop_sample(task) -> tuple[np.ndarray, list]:
+    """(9, size, size) uint8: one sample's three views masked and cut around the hand, as a policy would feed them;
+    and the three boxes cut, (x0, y0, x1, y1) in each view's pixels."""
     import cv2
 
     from theta_sim.perception.crop import HandCrop
-    from theta_sim.perception.policy import classifier_views
+    from theta_sim.perception.policy import classifier_crops_with_boxes
 
     root, views, masks, crop = task
     originals = [cv2.cvtColor(_imread(root / relative, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for relative in views]
@@ -180,16 +186,18 @@ def _crop_sample(task) -> np.ndarray:
         segmented = (originals, originals, [_imread(root / relative, cv2.IMREAD_GRAYSCALE) > 127 for relative in masks])
     else:
         segmented = _worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals)))
-    cut = classifier_views(*segmented, HandCrop.from_dict(crop))
-    return np.concatenate(cut, axis=2).transpose(2, 0, 1)
+    originals, _, small_masks = segmented
+    cut, boxes = classifier_crops_with_boxes(originals, small_masks, HandCrop.from_dict(crop))
+    return np.concatenate(cut, axis=2).transpose(2, 0, 1), boxes
 
 
 def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = True, workers: int | None = None,
                      cache: Path | None = None):
     """load_arrays for a cropping classifier: views (N, 9, size, size) uint8 already masked and cut (no masks:
-    None), angles and the validation flags. ``workers`` processes read and cut (default: the CPU count). With
-    ``cache`` (a folder) the cut views are kept in a .npy file named by what made them (roots, crop, segmenter),
-    so a resumed run does not cut them again."""
+    None), angles, the validation flags and the boxes cut (N, 3 views, 4) int32, (x0, y0, x1, y1) in each view's
+    pixels. ``workers`` processes read and cut (default: the CPU count). With ``cache`` (a folder) the cut views
+    and their boxes are kept in .npy files named by what made them (roots, crop, segmenter), so a resumed run does
+    not cut them again."""
     from concurrent.futures import ProcessPoolExecutor
 
     from theta_sim.dataset.labels import load_labels
@@ -209,46 +217,65 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
         stamp = None if source is None or source.is_dir() else [source.stat().st_size, source.stat().st_mtime_ns]
         key = json.dumps([[str(Path(r).resolve()) for r in roots], count, crop, config.crop_masks, stamp])
         cached = Path(cache) / f"crops-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
-        if cached.is_file():
-            return np.load(cached), None, angles, validation
+        cached_boxes = cached.with_suffix(".boxes.npy")
+        if cached.is_file() and cached_boxes.is_file():
+            return np.load(cached), None, angles, validation, np.load(cached_boxes)
     views = np.empty((count, 9, config.crop_size, config.crop_size), np.uint8)
+    boxes = np.empty((count, 3, 4), np.int32)
     workers = workers or os.cpu_count() or 1
     segmenter = crop_segmenter(config.crop_masks)
     with ProcessPoolExecutor(workers, initializer=_init_crop_worker, initargs=(segmenter,)) as pool:
         results = pool.map(_crop_sample, tasks[:count], chunksize=32)
-        for i, cut in enumerate(tqdm(results, total=count, desc="cutting hands", unit="sample",
-                                     disable=not progress)):
-            views[i] = cut
+        for i, (cut, cut_boxes) in enumerate(tqdm(results, total=count, desc="cutting hands", unit="sample",
+                                                  disable=not progress)):
+            views[i], boxes[i] = cut, cut_boxes
     if cached is not None:
         cached.parent.mkdir(parents=True, exist_ok=True)
-        partial = cached.with_suffix(f".{os.getpid()}.partial.npy")  # DDP ranks each write their own
-        np.save(partial, views)
-        partial.replace(cached)
-    return views, None, angles, validation
+        for path, array in ((cached_boxes, boxes), (cached, views)):
+            partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npy")  # DDP ranks each write their own
+            np.save(partial, array)
+            partial.replace(path)
+    return views, None, angles, validation, boxes
 
 
 def keypoint_targets(roots: list[Path], count: int | None = None) -> np.ndarray:
     """(count, 20, 3) float32: the first ``count`` samples' (None: all) keypoints, all but the wrist, relative to
     the wrist, in the rig frame and KEYPOINT_UNIT_M, in the order load_arrays and load_crop_arrays read the samples.
     Relative to the wrist, they say how the hand is bent and turned, not where it stands in the rig."""
-    from theta_sim.dataset.labels import load_labels
-    from theta_sim.dataset.layout import KEYPOINTS_CSV, read_keypoints_rig
+    from theta_sim.dataset.layout import read_keypoints_rig
     from theta_sim.operator.layout import KEYPOINT_NAMES
 
     wrist = KEYPOINT_NAMES.index("wrist")
     others = [i for i in range(len(KEYPOINT_NAMES)) if i != wrist]
-    targets = []
+    hands = _per_sample(roots, count, read_keypoints_rig)
+    return (hands[:, others] - hands[:, wrist:wrist + 1]) / KEYPOINT_UNIT_M
+
+
+def keypoint_pixels(roots: list[Path], count: int | None = None) -> np.ndarray:
+    """(count, 3 views, 21, 2) float32: the first ``count`` samples' (None: all) keypoints' pixels (u, v) in each
+    view's image (CAMERA_NAMES, KEYPOINT_NAMES order), in the order load_crop_arrays reads the samples."""
+    from theta_sim.dataset.layout import read_keypoint_pixels
+
+    return _per_sample(roots, count, read_keypoint_pixels)
+
+
+def _per_sample(roots: list[Path], count: int | None, read) -> np.ndarray:
+    """float32 array of ``read(root)[sample_id]`` for the first ``count`` samples (None: all) of ``roots``, in
+    labels.csv order; a sample that keypoints.csv lacks is a clear error."""
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.dataset.layout import KEYPOINTS_CSV
+
+    rows = []
     for root in map(Path, roots):
-        remaining = None if count is None else count - len(targets)  # a slice to None keeps all
+        remaining = None if count is None else count - len(rows)  # a slice to None keeps all
         if remaining == 0:
             break
-        points = read_keypoints_rig(root)
+        table = read(root)
         for record in load_labels(root).records[:remaining]:
-            if record.sample_id not in points:
+            if record.sample_id not in table:
                 raise ThetaSimError(f"{root / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
-            hand = np.asarray(points[record.sample_id], np.float32)
-            targets.append((hand[others] - hand[wrist]) / KEYPOINT_UNIT_M)
-    return np.stack(targets)
+            rows.append(table[record.sample_id])
+    return np.asarray(rows, np.float32)
 
 
 def build_model(config: TrainConfig) -> nn.Module:
@@ -258,7 +285,8 @@ def build_model(config: TrainConfig) -> nn.Module:
     from theta_sim.operator.layout import KEYPOINT_NAMES
 
     return AngleClassifier(config.width_mult, fusion=config.fusion,
-                           keypoints=len(KEYPOINT_NAMES) - 1 if config.keypoint_loss else 0)
+                           keypoints=len(KEYPOINT_NAMES) - 1 if config.keypoint_loss else 0,
+                           heatmaps=len(KEYPOINT_NAMES) if config.heatmap_loss else 0)
 
 
 def _build(config: TrainConfig) -> nn.Module:
@@ -296,8 +324,10 @@ AUGMENT_SCALE, AUGMENT_SHIFT = 0.08, 0.05  # +-8 % size, +-5 % of the side: abou
 # the ground-truth and a segmenter's masks
 
 
-def _augment(batch: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Each sample's three views scaled and shifted together by a random few per cent (black comes in at edges)."""
+def _augment(batch: torch.Tensor, generator: torch.Generator):
+    """Each sample's three views scaled and shifted together by a random few per cent (black comes in at edges);
+    returns the batch and each sample's scale (n,) and shift (n, 2), which heatmaps.move_points applies to the
+    keypoints."""
     n = batch.shape[0]
     scale = 1 + (torch.rand(n, generator=generator) * 2 - 1) * AUGMENT_SCALE
     shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * AUGMENT_SHIFT * 2  # normalised coords span 2
@@ -305,7 +335,8 @@ def _augment(batch: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
     theta[:, :, 2] = shift
     grid = nn.functional.affine_grid(theta, list(batch.shape), align_corners=False)
-    return nn.functional.grid_sample(batch, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    moved = nn.functional.grid_sample(batch, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    return moved, scale, shift
 
 
 def _distributed() -> tuple[int, int]:
@@ -327,12 +358,18 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     np.random.seed(config.seed)
     # read before the views, which can take many minutes: a root without keypoints fails at once
     keypoints = keypoint_targets(roots, config.max_samples) if config.keypoint_loss else None
+    pixels = keypoint_pixels(roots, config.max_samples) if config.heatmap_loss else None
     if arrays is None:
         arrays = load_crop_arrays(roots, config, progress and rank == 0, cache=out) if config.crop_size else \
             load_arrays(roots, config.size, config.max_samples, progress and rank == 0)
-    views, masks, angles, validation = arrays
+    views, masks, angles, validation, boxes = arrays
     if keypoints is not None:
         keypoints = torch.from_numpy(keypoints[:len(angles)])
+    crop_points = None  # each keypoint's place in each view's crop, for the heat maps
+    if pixels is not None:
+        from theta_sim.perception.heatmaps import points_in_crops
+
+        crop_points = torch.from_numpy(points_in_crops(pixels[:len(angles)], boxes, config.crop_size))
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
@@ -374,13 +411,15 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
                 group["lr"] = _learning_rate(config, epoch * steps_per_epoch + step, steps_per_epoch)
             if len(chosen) == 0:
                 continue
-            loss = _loss(model, config, views, masks, bins, angle_targets, keypoints, weights, chosen, generator)
+            loss = _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_points, weights, chosen,
+                         generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             losses.append(loss.item())
         metrics = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "seconds": round(time.time() - began, 1),
-                   **_validate(model, config, views, masks, angles, bins, weights, val_index, keypoints)}
+                   **_validate(model, config, views, masks, angles, bins, weights, val_index, keypoints,
+                               crop_points)}
         history.epochs.append(metrics)
         if rank == 0:
             _save(out, checkpoint_path, model, optimiser, config, history, epoch + 1)
@@ -417,42 +456,64 @@ def _masks_of(masks, chosen):
     return None if masks is None else torch.from_numpy(masks[chosen])
 
 
-def _loss(model, config, views, masks, bins, angle_targets, keypoints, weights, chosen, generator) -> torch.Tensor:
+def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_points, weights, chosen,
+          generator) -> torch.Tensor:
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     if config.model == "classifier":
+        from theta_sim.perception.heatmaps import heatmap_loss, move_points
+
         batch = _classifier_batch(batch_views, batch_masks)
+        in_crops = None if crop_points is None else crop_points[chosen]
         if config.augment:  # scaling and shifting the crops moves no keypoint relative to the wrist
-            batch = _augment(batch, generator)
-        logits, points = model(batch, with_keypoints=True) if config.keypoint_loss else (model(batch), None)
+            batch, scale, shift = _augment(batch, generator)
+            if in_crops is not None:  # but it moves them in the crops
+                in_crops = move_points(in_crops, scale, shift, config.crop_size)
+        logits, points, maps = _classifier_outputs(model, config, batch)
         loss = focal_loss(logits, bins[chosen], weights)
         if config.angle_loss:
             loss = loss + config.angle_loss * expected_angle_loss(logits, angle_targets[chosen], TEMPERATURE)
         if config.keypoint_loss:
             loss = loss + config.keypoint_loss * nn.functional.smooth_l1_loss(points, keypoints[chosen],
                                                                               beta=KEYPOINT_BETA)
+        if config.heatmap_loss:
+            loss = loss + config.heatmap_loss * heatmap_loss(maps, in_crops, config.crop_size)
         return loss
     images, targets = _segmenter_batch(batch_views, batch_masks)
     return nn.functional.cross_entropy(model(images), targets)
 
 
+def _classifier_outputs(model, config: TrainConfig, batch: torch.Tensor):
+    """(logits, 3-D keypoints or None, heat maps or None) from one forward call, which DDP needs."""
+    extras = {"with_keypoints": bool(config.keypoint_loss), "with_heatmaps": bool(config.heatmap_loss)}
+    if not any(extras.values()):
+        return model(batch), None, None
+    outputs = list(model(batch, **extras))
+    logits = outputs.pop(0)
+    points = outputs.pop(0) if config.keypoint_loss else None
+    maps = outputs.pop(0) if config.heatmap_loss else None
+    return logits, points, maps
+
+
 @torch.no_grad()
-def _validate(model, config, views, masks, angles, bins, weights, val_index, keypoints=None) -> dict:
+def _validate(model, config, views, masks, angles, bins, weights, val_index, keypoints=None,
+              crop_points=None) -> dict:
     from theta_sim.perception.bins import expected_angles
+    from theta_sim.perception.heatmaps import heatmap_error_px
 
     if len(val_index) == 0:
         return {}
     model.eval()
-    losses, predictions, intersections, unions, keypoint_errors = [], [], 0, 0, []
+    losses, predictions, intersections, unions, keypoint_errors, heatmap_errors = [], [], 0, 0, [], []
     for first in range(0, len(val_index), config.batch):
         chosen = val_index[first:first + config.batch]
         batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
         if config.model == "classifier":
             batch = _classifier_batch(batch_views, batch_masks)
-            if keypoints is None:
-                logits = model(batch)
-            else:
-                logits, points = model(batch, with_keypoints=True)
+            logits, points, maps = _classifier_outputs(model, config, batch)
+            if points is not None:
                 keypoint_errors.append((points - keypoints[chosen]).norm(dim=-1).flatten())
+            if maps is not None:
+                heatmap_errors.append(heatmap_error_px(maps, crop_points[chosen], config.crop_size))
             losses.append(float(focal_loss(logits, bins[chosen], weights)))
             predictions.append(logits.numpy())
         else:
@@ -469,6 +530,8 @@ def _validate(model, config, views, masks, angles, bins, weights, val_index, key
         result["val_mae_deg"] = float(np.mean(np.abs(expected_angles(logits) - angles[val_index])))
         if keypoint_errors:  # mean distance of a predicted keypoint from its true place
             result["val_keypoint_mm"] = float(torch.cat(keypoint_errors).mean()) * KEYPOINT_UNIT_M * 1000
+        if heatmap_errors:  # crop pixels from each keypoint to its heat map's peak
+            result["val_heatmap_px"] = float(torch.cat(heatmap_errors).mean())
     else:
         result["val_iou"] = intersections / max(unions, 1)
     return result
