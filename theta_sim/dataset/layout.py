@@ -144,32 +144,34 @@ def read_keypoints_rig(root: Path) -> dict[str, tuple[tuple[float, float, float]
 def read_keypoint_visibility(root: Path) -> dict[str, dict[str, dict[str, bool]]]:
     """Per sample id, per view (CAMERA_NAMES), per keypoint (KEYPOINT_NAMES): whether the renderer found it
     unoccluded in that view, from ``root``'s keypoints.csv."""
-    path, rows = _keypoint_rows(root)
-    column = {name: i for i, name in enumerate(KEYPOINT_COLUMNS)}
-    visible = {}
-    for line, cells in enumerate(rows, start=2):
-        if len(cells) != len(KEYPOINT_COLUMNS):
-            raise _short_row(path, line, cells)
-        visible[cells[0]] = {view: {k: cells[column[f"{view}_{k}_visible"]] == "1" for k in KEYPOINT_NAMES}
-                             for view in CAMERA_NAMES}
-    return visible
+    return {cells[0]: {view: {k: cells[_COLUMN[f"{view}_{k}_visible"]] == "1" for k in KEYPOINT_NAMES}
+                       for view in CAMERA_NAMES}
+            for _, _, cells in _whole_rows(root)}
 
 
 def read_keypoint_pixels(root: Path) -> dict[str, list[list[tuple[float, float]]]]:
     """Per sample id, per view (CAMERA_NAMES), each keypoint's pixel (u right, v down; KEYPOINT_NAMES order) in
     that view's image, from ``root``'s keypoints.csv, hidden or not."""
-    path, rows = _keypoint_rows(root)
-    column = {name: i for i, name in enumerate(KEYPOINT_COLUMNS)}
     pixels = {}
-    for line, cells in enumerate(rows, start=2):
-        if len(cells) != len(KEYPOINT_COLUMNS):
-            raise _short_row(path, line, cells)
+    for path, line, cells in _whole_rows(root):
         try:
-            pixels[cells[0]] = [[(float(cells[column[f"{view}_{k}_u"]]), float(cells[column[f"{view}_{k}_v"]]))
+            pixels[cells[0]] = [[(float(cells[_COLUMN[f"{view}_{k}_u"]]), float(cells[_COLUMN[f"{view}_{k}_v"]]))
                                  for k in KEYPOINT_NAMES] for view in CAMERA_NAMES]
         except ValueError:
             raise ThetaSimError(f"{path} line {line}: a keypoint's pixel cell is not a number") from None
     return pixels
+
+
+_COLUMN = {name: i for i, name in enumerate(KEYPOINT_COLUMNS)}  # keypoints.csv's column index by name
+
+
+def _whole_rows(root: Path):
+    """(path, line number, cells) for each row of ``root``'s keypoints.csv, every one as long as the header."""
+    path, rows = _keypoint_rows(root)
+    for line, cells in enumerate(rows, start=2):
+        if len(cells) != len(KEYPOINT_COLUMNS):
+            raise _short_row(path, line, cells)
+        yield path, line, cells
 
 
 def write_manifest(path: Path, manifest: dict) -> Path:
