@@ -219,13 +219,8 @@ class _LowAndHigh(nn.Sequential):
         self.low = low
 
     def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
-        taps = {}
-        for index, block in enumerate(self):
-            image = block(image)
-            if index == self.low:
-                taps["low"] = image
-        taps["high"] = image
-        return taps
+        high, (low,) = _features_and_taps(self, image, (self.low,))
+        return {"low": low, "high": high}
 
 
 def _lraspp_small(num_classes: int) -> nn.Module:

@@ -95,7 +95,8 @@ class TrainConfig:
             raise ThetaSimError(f"angle_loss, keypoint_loss and heatmap_loss must be >= 0, not {self.angle_loss}, "
                                 f"{self.keypoint_loss}, {self.heatmap_loss}")
         if self.heatmap_loss and self.crop_size is None:
-            raise ThetaSimError("heatmap_loss draws the keypoints in the hand crops: it needs a crop_size")
+            raise ThetaSimError("heatmap_loss (--heatmap-loss) draws the keypoints in the hand crops: give a "
+                                "crop_size too (--crop N, e.g. --crop 96)")
         if self.crop_masks is not None and self.crop_size is None:
             raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
 
@@ -183,11 +184,10 @@ def _crop_sample(task) -> tuple[np.ndarray, list]:
     root, views, masks, crop = task
     originals = [cv2.cvtColor(_imread(root / relative, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for relative in views]
     if _worker_segmenter is None:  # the ground truth, at the views' own size
-        segmented = (originals, originals, [_imread(root / relative, cv2.IMREAD_GRAYSCALE) > 127 for relative in masks])
-    else:
-        segmented = _worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals)))
-    originals, _, small_masks = segmented
-    cut, boxes = classifier_crops_with_boxes(originals, small_masks, HandCrop.from_dict(crop))
+        hands = [_imread(root / relative, cv2.IMREAD_GRAYSCALE) > 127 for relative in masks]
+    else:  # the segmenter's masks, at its size
+        originals, _, hands = _worker_segmenter.segment_views(dict(zip(CAMERA_NAMES, originals)))
+    cut, boxes = classifier_crops_with_boxes(originals, hands, HandCrop.from_dict(crop))
     return np.concatenate(cut, axis=2).transpose(2, 0, 1), boxes
 
 
