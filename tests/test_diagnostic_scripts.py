@@ -38,3 +38,29 @@ def test_error_by_visibility_counts_the_views_that_see_what_each_joint_moves(tmp
         script.views_seeing(tmp_path)
     with pytest.raises(ThetaSimError, match="no keypoints"):
         script.views_seeing(tmp_path / "missing")
+
+
+def test_crop_margins_scores_the_policys_own_margin_as_the_pipeline_does(tiny_data, monkeypatch, capsys):
+    import numpy as np
+
+    from theta_sim.dataset.labels import load_labels
+    from theta_sim.perception.evaluate import read_views
+    from theta_sim.perception.policy import Policy
+
+    script = _script("crop_margins")
+    monkeypatch.setattr("sys.argv", ["crop_margins.py", str(tiny_data), "--margins", "1.3", "--max-samples", "3"])
+    assert script.main() == 0
+    lines = capsys.readouterr().out.splitlines()
+    policy = Policy()
+    records = load_labels(tiny_data).records[:3]
+    error = np.mean([np.abs(policy.predict(read_views(tiny_data, r)).angles - r.angles) for r in records])
+    assert lines[1].startswith(f"margin {policy.crop.margin:g} (the policy's own): all {error:.2f}")
+    assert lines[2].startswith("margin 1.3: all ")
+    assert [line.split(",")[0] for line in lines[3:]] == [f"margins {policy.crop.margin:g} + 1.3"] * 2
+
+
+def test_crop_margins_refuses_a_policy_without_a_crop(tiny_policy, monkeypatch, capsys):
+    script = _script("crop_margins")
+    monkeypatch.setattr("sys.argv", ["crop_margins.py", str(tiny_policy.parent), "--policy", str(tiny_policy)])
+    assert script.main() == 2
+    assert "not hand crops" in capsys.readouterr().err
