@@ -18,8 +18,7 @@ import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
 from theta_sim.cli import at_least_one
-from theta_sim.dataset.labels import load_labels
-from theta_sim.dataset.layout import RANDOM_POSE_GESTURE_ID
+from theta_sim.dataset.labels import load_labels, sample_kinds
 from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.joints import NUM_BINS, NUM_JOINTS
 from theta_sim.perception.bins import expected_angles
@@ -54,8 +53,7 @@ def report(args: argparse.Namespace) -> None:
             stacked = stack_views(classifier_views(originals, resized, masks, crop))[None]
             logits[k, i] = policy.classifier.run(None, {"views": stacked})[0][0]
     labels = np.array([record.angles for record in records])
-    random = np.array([record.gesture_id == RANDOM_POSE_GESTURE_ID for record in records])
-    subsets = {"all": np.ones(len(records), bool), "gestures": ~random, "random poses": random}
+    subsets = {"all": np.ones(len(records), bool), **sample_kinds(records)}
 
     def scores(angles: np.ndarray) -> str:
         error = np.abs(angles - labels)
@@ -72,6 +70,7 @@ def report(args: argparse.Namespace) -> None:
         group = " + ".join(f"{m:g}" for m in margins[:count])
         print(f"margins {group}, mean angles: {scores(np.mean([angles_of(s) for s in logits[:count]], axis=0))}")
         print(f"margins {group}, mean logits: {scores(angles_of(logits[:count].mean(axis=0)))}")
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

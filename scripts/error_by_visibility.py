@@ -20,8 +20,8 @@ import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
 from theta_sim.cli import at_least_one
-from theta_sim.dataset.labels import load_labels
-from theta_sim.dataset.layout import KEYPOINTS_CSV, RANDOM_POSE_GESTURE_ID, read_keypoint_visibility
+from theta_sim.dataset.labels import load_labels, sample_kinds
+from theta_sim.dataset.layout import KEYPOINTS_CSV, read_keypoint_visibility
 from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.joints import JOINT_NAMES, LEVELS
 from theta_sim.operator.layout import FINGER_KEYPOINT_PREFIX, KEYPOINT_NAMES
@@ -58,18 +58,17 @@ def report(args: argparse.Namespace) -> None:
     policy = Policy(args.policy)
     seen_by = views_seeing(args.data)
     records = load_labels(args.data).records[:args.max_samples]
-    errors, seen, random = [], [], []
+    errors, seen = [], []
     for record in tqdm(records, desc="predicting", unit="sample"):
         if record.sample_id not in seen_by:
             raise ThetaSimError(f"{args.data / KEYPOINTS_CSV}: no keypoints for sample {record.sample_id!r}")
         errors.append(np.abs(policy.predict(read_views(args.data, record)).angles - np.array(record.angles)))
         seen.append(seen_by[record.sample_id])
-        random.append(record.gesture_id == RANDOM_POSE_GESTURE_ID)
-    errors, seen, random = np.array(errors), np.array(seen), np.array(random)
+    errors, seen, kinds = np.array(errors), np.array(seen), sample_kinds(records)
     levels = np.array([joint.split("_")[1] for joint in JOINT_NAMES])
     print(f"{policy.meta['name']} on {args.data} ({len(errors)} samples); share of joints / MAE (deg) by how many "
           f"views see the keypoint the joint moves")
-    for kind, rows in (("random poses", random), ("jittered gestures", ~random)):
+    for kind, rows in (("random poses", kinds["random poses"]), ("jittered gestures", kinds["gestures"])):
         if not rows.any():
             continue
         print(f"\n{kind} ({int(rows.sum())}), MAE {errors[rows].mean():.2f} deg")

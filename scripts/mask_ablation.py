@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
-from theta_sim.dataset.labels import load_labels
+from theta_sim.dataset.labels import load_labels, sample_kinds
 from theta_sim.gestures import jitter_band, load_gestures
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.bins import expected_angles, predicted_bins
@@ -65,10 +65,8 @@ def main() -> None:
             predictions[kind].append(expected_angles(logits, policy.temperature))
             bins[kind].append(predicted_bins(logits))
     labels = np.array([record.angles for record in records])
-    # The two targets are on two kinds of sample: jittered gestures, and random poses (gesture id 0).
     ids = [record.gesture_id for record in records]
-    subsets = {"all": np.ones(len(records), bool), "gestures": np.array([i not in (0, None) for i in ids]),
-               "random poses": np.array([i == 0 for i in ids])}
+    subsets = {"all": np.ones(len(records), bool), **sample_kinds(records)}
     gestures = load_gestures(args.data / "gesture_angles.csv") if subsets["gestures"].any() else ()
     table = {gesture.gesture_id: np.array(gesture.angles) for gesture in gestures}
     print(f"{policy.folder.name} on {args.data} ({len(records)} samples)")

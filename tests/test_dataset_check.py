@@ -253,3 +253,13 @@ def test_a_file_named_twice_is_allowed(dataset: Path) -> None:
         rows[0][view] = rows[0]["front"]
     write_rows(dataset, rows)
     assert check_dataset(dataset) == []  # each file is decoded once, each reference still checked
+
+
+def test_sample_kinds_split_gestures_from_random_poses_and_leave_rows_without_an_id_out():
+    from theta_sim.dataset.labels import LabelRecord, sample_kinds
+
+    records = [LabelRecord(line, f"{line:07d}", gesture_id, "", None, (), ())
+               for line, gesture_id in enumerate((3, 0, None, 12), start=2)]
+    kinds = sample_kinds(records)
+    assert kinds["gestures"].tolist() == [True, False, False, True]
+    assert kinds["random poses"].tolist() == [False, True, False, False]

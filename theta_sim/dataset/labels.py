@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from theta_sim.dataset.layout import LABELS_CSV, MASK_COLUMNS, REQUIRED_COLUMNS, VIEW_COLUMNS
+from theta_sim.dataset.layout import LABELS_CSV, MASK_COLUMNS, RANDOM_POSE_GESTURE_ID, REQUIRED_COLUMNS, VIEW_COLUMNS
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import JOINT_NAMES
 
@@ -156,3 +156,12 @@ def load_labels(root: Path, csv_path: Path | None = None) -> LabelTable:
         raise ThetaSimError(f"dataset {root}: {table.problems[0]}"
                             + (f" (and {more} more; `theta-sim dataset check {root}` lists them)" if more else ""))
     return table
+
+
+def sample_kinds(records: list[LabelRecord]) -> dict[str, np.ndarray]:
+    """Boolean masks over ``records`` for the two kinds of rendered sample the perception targets are set on:
+    "gestures" (a gesture of the table, jittered) and "random poses" (RANDOM_POSE_GESTURE_ID). A record without a
+    gesture id (real data) is neither."""
+    ids = [record.gesture_id for record in records]
+    return {"gestures": np.array([i not in (RANDOM_POSE_GESTURE_ID, None) for i in ids], bool),
+            "random poses": np.array([i == RANDOM_POSE_GESTURE_ID for i in ids], bool)}
