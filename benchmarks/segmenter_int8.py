@@ -4,10 +4,11 @@ against the float model it ships, on 2 CPU threads: latency of the three views a
 The segmenter is most of the ONNX path's time (docs/benchmarks.md, perception), so it is where a faster ONNX path
 would have to come from. Both int8 layouts onnxruntime writes are measured: QDQ (quantise / dequantise pairs around
 float operators, fused by the runtime) and QOperator (integer operators), weights int8 per output channel,
-activations uint8 calibrated on rendered operator-hand views. Masks: the share of pixels on which the int8 mask
-agrees with the float one, and each model's IoU against the render's ground truth, on views never used to
-calibrate. Whether int8 convolutions beat float ones depends on the CPU (integer dot-product instructions such as
-AVX-VNNI); the machine line names it, and the flags this script found are printed with the table.
+activations uint8 calibrated on rendered operator-hand views (percentile ranges, as `theta-sim quantize` sets them).
+Masks: the share of pixels on which the int8 mask agrees with the float one, and each model's IoU against the
+render's ground truth, on views never used to calibrate. Whether int8 convolutions beat float ones depends on
+the CPU (integer dot-product instructions such as AVX-VNNI); the machine line names it, and the flags this
+script found are printed with the table.
 Run: ``.venv/bin/python benchmarks/segmenter_int8.py``; writes its section of docs/benchmarks.md.
 """
 
@@ -26,6 +27,7 @@ from perception_speed import THREADS, median_ms  # noqa: E402
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
 from theta_sim.perception.policy import DEFAULT_POLICY, HandSegmenter, Policy  # noqa: E402
+from theta_sim.perception.quantize import quantize_network  # noqa: E402
 from theta_sim.twin.cameras import CAMERA_NAMES  # noqa: E402
 
 LAYOUTS = ("QDQ", "QOperator")
@@ -50,25 +52,6 @@ def rendered_samples(count: int, seed: int, folder: Path) -> list[tuple[list[np.
         masks = [cv2.imread(str(folder / m), cv2.IMREAD_GRAYSCALE) > 127 for m in record.masks]
         samples.append((views, masks))
     return samples
-
-
-def quantise(source: Path, out: Path, layout: str, calibration: list[np.ndarray]) -> Path:
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
-    from onnxruntime.quantization.shape_inference import quant_pre_process
-
-    class Feeds(CalibrationDataReader):
-        def __init__(self):
-            self.batches = iter(calibration)
-
-        def get_next(self):
-            batch = next(self.batches, None)
-            return None if batch is None else {"image": batch}
-
-    prepared = out.with_suffix(".pre.onnx")
-    quant_pre_process(str(source), str(prepared))
-    quantize_static(str(prepared), str(out), Feeds(), quant_format=getattr(QuantFormat, layout), per_channel=True,
-                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
-    return out
 
 
 def iou(masks: list[np.ndarray], truths: list[np.ndarray]) -> float:
@@ -117,7 +100,8 @@ def main() -> None:
         baseline = median_ms(lambda: float_segmenter.session.run(None, {"image": batch}), args.repeats)
         rows = [f"| float32, as shipped (baseline) | {baseline:.1f} | 1.00 | 1.000 | {iou(float_masks, truths):.3f} |"]
         for layout in LAYOUTS:
-            path = quantise(source, scratch / f"segmenter-{layout}.onnx", layout, calibration)
+            path = scratch / f"segmenter-{layout}.onnx"
+            quantize_network(source, path, "image", calibration, layout=layout)
             int8 = HandSegmenter(path, (float_segmenter.width, float_segmenter.height), None, THREADS)
             ms = median_ms(lambda: int8.session.run(None, {"image": batch}), args.repeats)
             masks = [m for views, _ in scored for m in int8.segment_views(dict(zip(CAMERA_NAMES, views)))[2]]

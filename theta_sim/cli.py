@@ -316,6 +316,16 @@ def cmd_evaluate(args) -> None:
         print(f"{joint:<12}{values['accuracy']:>10.3f}{values['mae_deg']:>10.2f}")
 
 
+def cmd_quantize(args) -> None:
+    from theta_sim.perception.quantize import quantize_policy
+
+    out = quantize_policy(args.policy, args.data, args.out, args.samples, args.calibration, progress=not args.quiet)
+    report = json.loads((out / "policy.json").read_text())["quantization"]
+    print(f"wrote {out}: int8 copy of {report['from']}, calibrated ({report['calibration']}) on {report['samples']} "
+          f"samples; masks agree with fp32 at IoU {report['mask_iou_vs_fp32']:.4f}, classifier bins at "
+          f"{report['classifier_bins_agree_vs_fp32']:.4f}. Measure it before use: theta-sim evaluate --policy {out}")
+
+
 def cmd_ports(args) -> None:
     from theta_sim.actuation.serial_hand import list_ports
 
@@ -626,6 +636,25 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--max-samples", type=at_least_one, metavar="N", help="only the first N samples")
     evaluation.add_argument("--quiet", action="store_true", help="no progress bar")
     evaluation.set_defaults(run=cmd_evaluate)
+
+    from theta_sim.perception.quantize import CALIBRATIONS
+
+    quantize = sub.add_parser(
+        "quantize", help="write an int8 copy of a policy for faster inference",
+        description="Quantize a policy's segmenter and classifier to int8 (onnxruntime static quantization, QDQ), "
+                    "their activation ranges calibrated on samples of rendered datasets run through the policy. "
+                    "The copy is a new policy folder (policy.json names its int8 files); the original is left as "
+                    "it is. Int8 is faster on CPUs with VNNI and may cost accuracy: evaluate it on held-out data.")
+    quantize.add_argument("--policy", metavar="NAME_OR_DIR", help="the policy to copy (default: the shipped one)")
+    quantize.add_argument("--data", type=Path, nargs="+", required=True, metavar="DIR",
+                          help="dataset roots to calibrate on (training data, not a test set)")
+    quantize.add_argument("--out", type=Path, required=True, metavar="DIR", help="the new policy folder")
+    quantize.add_argument("--samples", type=at_least_one, default=64, metavar="N",
+                          help="calibration samples, spread over the datasets (default %(default)s)")
+    quantize.add_argument("--calibration", choices=CALIBRATIONS, default="percentile",
+                          help="how activation ranges are set (default %(default)s)")
+    quantize.add_argument("--quiet", action="store_true", help="no progress bar")
+    quantize.set_defaults(run=cmd_quantize)
 
     ports = sub.add_parser("ports", help="list serial ports with their descriptions",
                            description="List the serial ports the OS reports, to find the hand's --port.")
