@@ -79,8 +79,8 @@ def quantize_network(source: Path, target: Path, input_name: str, feeds: list[np
     prepared = target.with_name(f".{target.stem}.prepared.onnx")
     try:
         quant_pre_process(str(source), str(prepared))  # shape inference and graph folding, as quantizing expects
-        quantize_static(str(prepared), str(target), Feeds(), quant_format=getattr(QuantFormat, layout), per_channel=True,
-                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+        quantize_static(str(prepared), str(target), Feeds(), quant_format=getattr(QuantFormat, layout),
+                        per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         calibrate_method=methods[calibration])
     finally:
         prepared.unlink(missing_ok=True)
@@ -89,7 +89,8 @@ def quantize_network(source: Path, target: Path, input_name: str, feeds: list[np
 
 
 def mask_agreement(policy: Policy, quantized: Policy, feeds: list[np.ndarray]) -> float:
-    """Mean IoU of the int8 segmenter's masks against the fp32 one's on the calibration views."""
+    """Mean IoU of the int8 segmenter's masks against the fp32 one's on the calibration views, as thresholded
+    before the morphological clean-up (the networks' own difference)."""
     ious = []
     for feed in feeds:
         reference = _masks(policy, feed)
@@ -124,7 +125,7 @@ def quantize_policy(source: str | Path | None, roots: list[Path], out: Path, sam
     meta = {**policy.meta, "name": f"{policy.meta['name']}-int8", "files": files}
     meta.pop("card", None)  # the fp32 policy's held-out figures are not this one's
     write_atomic(out / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
-    quantized = Policy(out)
+    quantized = Policy(out)  # loaded as any policy is, to measure it; its policy.json then gains the measurement
     logits = [(policy.classifier.run(None, {"views": f})[0], quantized.classifier.run(None, {"views": f})[0])
               for f in feeds.classifier]
     meta["quantization"] = {
