@@ -4,7 +4,8 @@ against the float model it ships, on 2 CPU threads: latency of the three views a
 The segmenter is most of the ONNX path's time (docs/benchmarks.md, perception), so it is where a faster ONNX path
 would have to come from. Both int8 layouts onnxruntime writes are measured: QDQ (quantise / dequantise pairs around
 float operators, fused by the runtime) and QOperator (integer operators), weights int8 per output channel,
-activations uint8 calibrated on rendered operator-hand views (percentile ranges, as `theta-sim quantize` sets them).
+activations uint8 calibrated on rendered operator-hand views (min-max ranges, onnxruntime's default; `theta-sim
+quantize` defaults to percentile ranges, which kept the masks closer on the selection set).
 Masks: the share of pixels on which the int8 mask agrees with the float one, and each model's IoU against the
 render's ground truth, on views never used to calibrate. Whether int8 convolutions beat float ones depends on
 the CPU (integer dot-product instructions such as AVX-VNNI); the machine line names it, and the flags this
@@ -101,7 +102,7 @@ def main() -> None:
         rows = [f"| float32, as shipped (baseline) | {baseline:.1f} | 1.00 | 1.000 | {iou(float_masks, truths):.3f} |"]
         for layout in LAYOUTS:
             path = scratch / f"segmenter-{layout}.onnx"
-            quantize_network(source, path, "image", calibration, layout=layout)
+            quantize_network(source, path, "image", feeds=calibration, calibration="minmax", layout=layout)
             int8 = HandSegmenter(path, (float_segmenter.width, float_segmenter.height), None, THREADS)
             ms = median_ms(lambda: int8.session.run(None, {"image": batch}), args.repeats)
             masks = [m for views, _ in scored for m in int8.segment_views(dict(zip(CAMERA_NAMES, views)))[2]]
@@ -113,10 +114,10 @@ def main() -> None:
 {machine_line(("onnxruntime", "onnx", "numpy"))}; CPU flags: {cpu_flags()}
 
 Three {float_segmenter.width}x{float_segmenter.height} views as one batch, {THREADS} threads, the policy's session
-options; median of {args.repeats} runs, milliseconds. Calibration: {half} rendered random operator-hand poses (3 views
-each); masks scored on {len(scored)} others ({3 * len(scored)} views), thresholded and cleaned as the policy does.
-Speed-up is float over int8 (above 1: int8 is faster). The float baseline measured again after the int8 rows:
-{again:.1f} ms.
+options; median of {args.repeats} runs, milliseconds. Calibration (min-max ranges): {half} rendered random
+operator-hand poses (3 views each); masks scored on {len(scored)} others ({3 * len(scored)} views), thresholded and
+cleaned as the policy does. Speed-up is float over int8 (above 1: int8 is faster). The float baseline measured
+again after the int8 rows: {again:.1f} ms.
 
 | segmenter | ms, 3 views | speed-up | pixels agreeing with float | IoU against the truth |
 |---|---:|---:|---:|---:|

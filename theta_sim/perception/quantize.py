@@ -3,12 +3,18 @@
 onnxruntime's static quantization (QDQ format, int8 weights per output channel, uint8 activations) with activation
 ranges calibrated on a rendered dataset run through the policy itself: the segmenter on the views as the policy
 resizes and normalises them, the classifier on the stacks the fp32 policy cuts from them. The copy is a policy
-folder of its own, beside the original, so either one is chosen by name and the fp32 one is never overwritten.
+folder of its own wherever ``out`` says (load it by that folder, or put it under policies/ to load it by name); the
+fp32 policy is never overwritten.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import logging
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,9 +28,13 @@ from theta_sim.perception.policy import POLICY_JSON, Policy, classifier_views
 from theta_sim.perception.views import stack_views
 
 INPUTS = {"segmenter": "image", "classifier": "views"}  # each network's input name, as export.py writes it
-# Percentile calibration (activation ranges clipped to the 0.001 / 99.999 percentiles) kept the segmenter's masks
-# closer to fp32 than min-max on the selection set (docs/perception.md, "Int8 policies").
+# Percentile calibration (each activation's range set by the 99.999th percentile of its magnitude, within the values
+# seen) kept the segmenter's masks closer to fp32 than min-max or entropy on the selection set (docs/perception.md,
+# "Int8 policies").
 CALIBRATIONS = ("percentile", "minmax", "entropy")
+# The histogram calibrators keep every activation of every calibration sample in memory: 64 samples of the shipped
+# policy took about 5 GB.
+MAX_SAMPLES = 256
 
 
 @dataclass(frozen=True)
@@ -36,17 +46,19 @@ class CalibrationSet:
 
 
 def calibration_set(policy: Policy, roots: list[Path], samples: int, progress: bool = True) -> CalibrationSet:
-    """``samples`` samples spread evenly over the roots' labels (so gestures and random poses both appear), run
-    through ``policy`` as Policy.predict runs them."""
+    """About ``samples`` samples, an equal share from each root spread evenly over its labels (a dataset lists its
+    gestures before its random poses, so both appear), run through ``policy`` as Policy.predict runs them."""
     from theta_sim.perception.evaluate import read_views
 
-    records = [(Path(root), record) for root in roots for record in load_labels(root).records]
-    if not records:
+    picked = []
+    for root in map(Path, roots):
+        records = load_labels(root).records
+        share = min(len(records), -(-samples // len(roots)))
+        picked += [(root, records[i]) for i in np.unique(np.linspace(0, len(records) - 1, share).round().astype(int))]
+    if not picked:
         raise ThetaSimError(f"no samples to calibrate on in {', '.join(map(str, roots))}")
-    picks = np.unique(np.linspace(0, len(records) - 1, min(samples, len(records))).round().astype(int))
     segmenter_feeds, classifier_feeds = [], []
-    for index in tqdm(picks, desc="calibration views", unit="sample", disable=not progress):
-        root, record = records[index]
+    for root, record in tqdm(picked, desc="calibration views", unit="sample", disable=not progress):
         originals, images, masks = policy.segmenter.segment_views(read_views(root, record))
         segmenter_feeds.append(policy.segmenter.network_input(images))
         classifier_feeds.append(stack_views(classifier_views(originals, images, masks, policy.crop))[None])
@@ -77,15 +89,18 @@ def quantize_network(source: Path, target: Path, input_name: str, feeds: list[np
             return None if feed is None else {input_name: feed}
 
     prepared = target.with_name(f".{target.stem}.prepared.onnx")
+    # onnxruntime prints its calibration steps and warns of every tensor it leaves in float: noise for a user
+    root_logger, level = logging.getLogger(), logging.getLogger().level
+    root_logger.setLevel(logging.ERROR)
     try:
-        quant_pre_process(str(source), str(prepared))  # shape inference and graph folding, as quantizing expects
-        quantize_static(str(prepared), str(target), Feeds(), quant_format=getattr(QuantFormat, layout),
-                        per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        calibrate_method=methods[calibration])
+        with contextlib.redirect_stdout(io.StringIO()):
+            quant_pre_process(str(source), str(prepared))  # shape inference and graph folding, as quantizing expects
+            quantize_static(str(prepared), str(target), Feeds(), quant_format=getattr(QuantFormat, layout),
+                            per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                            calibrate_method=methods[calibration])
     finally:
+        root_logger.setLevel(level)
         prepared.unlink(missing_ok=True)
-        for leftover in target.parent.glob("augmented_model*.onnx"):  # the calibrator's scratch copy
-            leftover.unlink(missing_ok=True)
 
 
 def mask_agreement(policy: Policy, quantized: Policy, feeds: list[np.ndarray]) -> float:
@@ -108,39 +123,68 @@ def _masks(policy: Policy, feed: np.ndarray) -> list[np.ndarray]:
 def quantize_policy(source: str | Path | None, roots: list[Path], out: Path, samples: int = 64,
                     calibration: str = "percentile", progress: bool = True) -> Path:
     """Write ``out``, a policy folder: ``source``'s policy.json with both networks as int8 copies calibrated on
-    ``samples`` samples of ``roots``, and how they were made and how far they moved from fp32."""
+    about ``samples`` samples of ``roots``, and how they were made and how far they moved from fp32. The folder is
+    built beside ``out`` and moved in at the end, so a failed run leaves ``out`` as it was."""
     policy = Policy(source)
     out = Path(out)
+    if "quantization" in policy.meta:
+        raise ThetaSimError(f"{policy.folder} is already an int8 copy (of {policy.meta['quantization'].get('from')}); "
+                            f"quantize the float policy")
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise ThetaSimError(f"--samples {samples}: calibrate on 1 to {MAX_SAMPLES} samples (each is held in memory)")
     if out.resolve() == policy.folder.resolve():
         raise ThetaSimError(f"--out {out} is the policy itself; the int8 copy goes into a folder of its own")
-    if (out / POLICY_JSON).exists() and read_name(out) != f"{policy.meta['name']}-int8":
-        raise ThetaSimError(f"{out} holds another policy ({read_name(out)!r}); choose an empty --out")
+    _check_replaceable(out, policy.folder)
     feeds = calibration_set(policy, roots, samples, progress)
-    out.mkdir(parents=True, exist_ok=True)
-    files = {}
-    for role, input_name in INPUTS.items():
-        files[role] = f"{role}.int8.onnx"
-        quantize_network(policy.folder / policy.meta["files"][role], out / files[role], input_name,
-                         getattr(feeds, role), calibration)
-    meta = {**policy.meta, "name": f"{policy.meta['name']}-int8", "files": files}
-    meta.pop("card", None)  # the fp32 policy's held-out figures are not this one's
-    write_atomic(out / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
-    quantized = Policy(out)  # loaded as any policy is, to measure it; its policy.json then gains the measurement
-    logits = [(policy.classifier.run(None, {"views": f})[0], quantized.classifier.run(None, {"views": f})[0])
-              for f in feeds.classifier]
-    meta["quantization"] = {
-        "method": "onnxruntime static QDQ: int8 weights per output channel, uint8 activations",
-        "calibration": calibration, "samples": len(feeds.segmenter),
-        "data": [str(root) for root in roots], "from": policy.meta["name"],
-        "mask_iou_vs_fp32": round(mask_agreement(policy, quantized, feeds.segmenter), 4),
-        "classifier_bins_agree_vs_fp32": round(float(np.mean([(a.argmax(-1) == b.argmax(-1)).mean()
-                                                              for a, b in logits])), 4)}
-    write_atomic(out / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+    staging = out.parent / f".{out.name}.partial"
+    shutil.rmtree(staging, ignore_errors=True)  # left by a run that was killed
+    staging.mkdir(parents=True)
+    try:
+        files = {role: f"{role}.int8.onnx" for role in INPUTS}
+        for role, input_name in INPUTS.items():
+            quantize_network(policy.folder / policy.meta["files"][role], staging / files[role], input_name,
+                             getattr(feeds, role), calibration)
+        meta = {**policy.meta, "name": f"{policy.meta['name']}-int8", "files": files}
+        meta.pop("card", None)  # the fp32 policy's held-out figures are not this one's
+        for role in INPUTS:  # its export check describes the fp32 file, not this one
+            meta[role] = {key: value for key, value in meta[role].items() if key != "onnx_vs_torch_max_abs"}
+        write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+        quantized = Policy(staging)  # loaded as any policy is, to measure it; its policy.json then gains the figures
+        logits = [(policy.classifier.run(None, {"views": f})[0], quantized.classifier.run(None, {"views": f})[0])
+                  for f in feeds.classifier]
+        meta["quantization"] = {
+            "method": "onnxruntime static QDQ: int8 weights per output channel, uint8 activations",
+            "calibration": calibration, "samples": len(feeds.segmenter),
+            "data": [str(root) for root in roots], "from": policy.meta["name"],
+            "from_folder": str(policy.folder.resolve()),
+            "mask_iou_vs_fp32": round(mask_agreement(policy, quantized, feeds.segmenter), 4),
+            "classifier_bins_agree_vs_fp32": round(float(np.mean([(a.argmax(-1) == b.argmax(-1)).mean()
+                                                                  for a, b in logits])), 4),
+            "classifier_logits_max_abs_vs_fp32": round(float(max(np.abs(a - b).max() for a, b in logits)), 4)}
+        write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+        out.mkdir(parents=True, exist_ok=True)
+        for name in (*files.values(), POLICY_JSON):  # the models first, policy.json last
+            os.replace(staging / name, out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return out
 
 
-def read_name(folder: Path) -> str | None:
-    try:
-        return json.loads((folder / POLICY_JSON).read_text()).get("name")
-    except (OSError, ValueError, AttributeError):
-        return None
+def _check_replaceable(out: Path, source: Path) -> None:
+    """``out`` may be new, empty, or an earlier int8 copy of the same policy folder; anything else is refused."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ThetaSimError(f"--out {out} is a file; give a folder")
+    if (out / POLICY_JSON).exists():
+        try:
+            meta = json.loads((out / POLICY_JSON).read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            raise ThetaSimError(f"{out / POLICY_JSON} is unreadable; choose a new or empty --out") from None
+        quantization = meta.get("quantization") if isinstance(meta, dict) else None
+        if not (isinstance(quantization, dict) and quantization.get("from_folder") == str(source.resolve())):
+            name = meta.get("name") if isinstance(meta, dict) else None
+            raise ThetaSimError(f"{out} holds another policy ({name!r}), not an int8 copy of {source}; choose a new "
+                                f"or empty --out")
+    elif any(out.iterdir()):
+        raise ThetaSimError(f"{out} is not empty and holds no policy; choose a new or empty --out")
