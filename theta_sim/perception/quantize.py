@@ -32,8 +32,8 @@ INPUTS = {"segmenter": "image", "classifier": "views"}  # each network's input n
 # seen) kept the segmenter's masks closer to fp32 than min-max or entropy on the selection set (docs/perception.md,
 # "Int8 policies").
 CALIBRATIONS = ("percentile", "minmax", "entropy")
-# The histogram calibrators keep every activation of every calibration sample in memory: 64 samples of the shipped
-# policy took about 5 GB.
+# The histogram calibrators keep every activation of every calibration sample in memory: a 64-sample run (the
+# README's example policy, 160x160 views) was seen at 4.9 GB resident.
 MAX_SAMPLES = 256
 
 
@@ -116,7 +116,7 @@ def mask_agreement(policy: Policy, quantized: Policy, feeds: list[np.ndarray]) -
 
 
 def _masks(policy: Policy, feed: np.ndarray) -> list[np.ndarray]:
-    logits = policy.segmenter.session.run(None, {"image": feed})[0]
+    logits = policy.segmenter.session.run(None, {INPUTS["segmenter"]: feed})[0]
     return list(logits[:, 1] > logits[:, 0])
 
 
