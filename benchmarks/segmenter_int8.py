@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import argparse
 import re
+import statistics
 import sys
+import time
 import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from perception_speed import THREADS, median_ms  # noqa: E402
+from perception_speed import THREADS  # noqa: E402
 from report import BENCHMARKS_MD, machine_line, write_section  # noqa: E402
 
 from theta_sim.perception.policy import DEFAULT_POLICY, HandSegmenter, Policy  # noqa: E402
@@ -61,6 +63,19 @@ def iou(masks: list[np.ndarray], truths: list[np.ndarray]) -> float:
     return both / max(either, 1)
 
 
+def interleaved_ms(calls: dict, rounds: int) -> dict[str, list[float]]:
+    """Each call's times in milliseconds, one per round; every round times each call once, in turn."""
+    for call in calls.values():
+        call()  # warm-up: first calls allocate
+    times = {name: [] for name in calls}
+    for _ in range(rounds):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            times[name].append((time.perf_counter() - start) * 1000)
+    return times
+
+
 def cpu_flags() -> str:
     try:
         text = Path("/proc/cpuinfo").read_text()
@@ -76,10 +91,12 @@ def main() -> None:
     import logging
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=20, help="runs per latency (median)")
+    parser.add_argument("--repeats", type=int, default=60, help="rounds, each timing every model once (median)")
     parser.add_argument("--samples", type=int, default=24, help="rendered samples; half calibrate, half are scored")
     parser.add_argument("--out", type=Path, default=BENCHMARKS_MD, help="markdown file to update")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
     if args.samples < 2:
         parser.error("--samples must be at least 2 (half calibrate, half are scored)")
     logging.getLogger().setLevel(logging.ERROR)  # the quantiser warns about every tensor it leaves in float
@@ -98,26 +115,33 @@ def main() -> None:
         float_masks = [m for views, _ in scored for m in float_segmenter.segment_views(dict(zip(CAMERA_NAMES,
                                                                                                views)))[2]]
         batch = calibration[0]
-        baseline = median_ms(lambda: float_segmenter.session.run(None, {"image": batch}), args.repeats)
-        rows = [f"| float32, as shipped (baseline) | {baseline:.1f} | 1.00 | 1.000 | {iou(float_masks, truths):.3f} |"]
+        sessions = {"float32": float_segmenter}
         for layout in LAYOUTS:
             path = scratch / f"segmenter-{layout}.onnx"
             quantize_network(source, path, "image", feeds=calibration, calibration="minmax", layout=layout)
-            int8 = HandSegmenter(path, (float_segmenter.width, float_segmenter.height), None, THREADS)
-            ms = median_ms(lambda: int8.session.run(None, {"image": batch}), args.repeats)
-            masks = [m for views, _ in scored for m in int8.segment_views(dict(zip(CAMERA_NAMES, views)))[2]]
+            sessions[layout] = HandSegmenter(path, (float_segmenter.width, float_segmenter.height), None, THREADS)
+        times = interleaved_ms({name: (lambda s=seg: s.session.run(None, {"image": batch}))
+                                for name, seg in sessions.items()}, args.repeats)
+        baseline = statistics.median(times["float32"])
+        rows = [f"| float32, as shipped (baseline) | {baseline:.1f} | 1.00 | 1.000 | {iou(float_masks, truths):.3f} |"]
+        for layout in LAYOUTS:
+            masks = [m for views, _ in scored for m in sessions[layout].segment_views(dict(zip(CAMERA_NAMES,
+                                                                                              views)))[2]]
             agree = np.mean([np.mean(a == b) for a, b in zip(masks, float_masks)])
-            rows.append(f"| int8, {layout} | {ms:.1f} | {baseline / ms:.2f} | {agree:.3f} | {iou(masks, truths):.3f} |")
-        again = median_ms(lambda: float_segmenter.session.run(None, {"image": batch}), args.repeats)
+            # the ratio within each round, so that the machine's drift between rounds cancels
+            speedup = statistics.median(f / q for f, q in zip(times["float32"], times[layout]))
+            rows.append(f"| int8, {layout} | {statistics.median(times[layout]):.1f} | {speedup:.2f} | {agree:.3f} | "
+                        f"{iou(masks, truths):.3f} |")
     body = f"""## Segmenter in int8: onnxruntime static quantisation of `{DEFAULT_POLICY}`'s segmenter
 
 {machine_line(("onnxruntime", "onnx", "numpy"))}; CPU flags: {cpu_flags()}
 
 Three {float_segmenter.width}x{float_segmenter.height} views as one batch, {THREADS} threads, the policy's session
-options; median of {args.repeats} runs, milliseconds. Calibration (min-max ranges): {half} rendered random
+options; median of {args.repeats} rounds, milliseconds; each round runs every model once, in turn, so
+that a machine whose speed drifts slows them alike. Calibration (min-max ranges): {half} rendered random
 operator-hand poses (3 views each); masks scored on {len(scored)} others ({3 * len(scored)} views), thresholded and
-cleaned as the policy does. Speed-up is float over int8 (above 1: int8 is faster). The float baseline measured
-again after the int8 rows: {again:.1f} ms.
+cleaned as the policy does. Speed-up is the median over rounds of float over int8 in the same round (above 1: int8 is
+faster).
 
 | segmenter | ms, 3 views | speed-up | pixels agreeing with float | IoU against the truth |
 |---|---:|---:|---:|---:|
