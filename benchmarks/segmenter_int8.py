@@ -19,8 +19,9 @@ import argparse
 import re
 import statistics
 import sys
-import time
 import tempfile
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -63,15 +64,18 @@ def iou(masks: list[np.ndarray], truths: list[np.ndarray]) -> float:
     return both / max(either, 1)
 
 
-def interleaved_ms(calls: dict, rounds: int) -> dict[str, list[float]]:
-    """Each call's times in milliseconds, one per round; every round times each call once, in turn."""
+def interleaved_ms(calls: dict[str, Callable[[], object]], rounds: int) -> dict[str, list[float]]:
+    """Each call's times in milliseconds, one per round; every round times each call once, in turn, starting one
+    further along each round so that no call always runs first."""
     for call in calls.values():
         call()  # warm-up: first calls allocate
-    times = {name: [] for name in calls}
-    for _ in range(rounds):
-        for name, call in calls.items():
+    names = list(calls)
+    times = {name: [] for name in names}
+    for round_index in range(rounds):
+        shift = round_index % len(names)
+        for name in names[shift:] + names[:shift]:
             start = time.perf_counter()
-            call()
+            calls[name]()
             times[name].append((time.perf_counter() - start) * 1000)
     return times
 
@@ -137,8 +141,8 @@ def main() -> None:
 {machine_line(("onnxruntime", "onnx", "numpy"))}; CPU flags: {cpu_flags()}
 
 Three {float_segmenter.width}x{float_segmenter.height} views as one batch, {THREADS} threads, the policy's session
-options; median of {args.repeats} rounds, milliseconds; each round runs every model once, in turn, so
-that a machine whose speed drifts slows them alike. Calibration (min-max ranges): {half} rendered random
+options; median of {args.repeats} rounds, milliseconds; each round runs every model once, in turn (a
+different one first each round), so that a machine whose speed drifts slows them alike. Calibration (min-max ranges): {half} rendered random
 operator-hand poses (3 views each); masks scored on {len(scored)} others ({3 * len(scored)} views), thresholded and
 cleaned as the policy does. Speed-up is the median over rounds of float over int8 in the same round (above 1: int8 is
 faster).
