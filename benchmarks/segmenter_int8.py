@@ -92,7 +92,6 @@ def cpu_flags() -> str:
 
 def main() -> None:
     import cv2
-    import logging
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=60, help="rounds, each timing every model once (median)")
@@ -103,7 +102,6 @@ def main() -> None:
         parser.error("--repeats must be at least 1")
     if args.samples < 2:
         parser.error("--samples must be at least 2 (half calibrate, half are scored)")
-    logging.getLogger().setLevel(logging.ERROR)  # the quantiser warns about every tensor it leaves in float
     policy = Policy(DEFAULT_POLICY, threads=THREADS)
     source = policy.folder / policy.meta["files"]["segmenter"]
     float_segmenter = policy.segmenter
@@ -142,9 +140,9 @@ def main() -> None:
 
 Three {float_segmenter.width}x{float_segmenter.height} views as one batch, {THREADS} threads, the policy's session
 options; median of {args.repeats} rounds, milliseconds; each round runs every model once, in turn (a
-different one first each round), so that a machine whose speed drifts slows them alike. Calibration (min-max ranges): {half} rendered random
-operator-hand poses (3 views each); masks scored on {len(scored)} others ({3 * len(scored)} views), thresholded and
-cleaned as the policy does. Speed-up is the median over rounds of float over int8 in the same round (above 1: int8 is
+different one first each round), so that a machine whose speed drifts slows them alike. Calibration (min-max
+ranges): {half} rendered random operator-hand poses (3 views each); masks scored on {len(scored)} others
+({3 * len(scored)} views), thresholded and cleaned as the policy does. Speed-up is the median over rounds of float over int8 in the same round (above 1: int8 is
 faster).
 
 | segmenter | ms, 3 views | speed-up | pixels agreeing with float | IoU against the truth |

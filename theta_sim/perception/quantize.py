@@ -150,7 +150,8 @@ def quantize_policy(source: str | Path | None, roots: list[Path], out: Path, sam
             meta[role] = {key: value for key, value in meta[role].items() if key != "onnx_vs_torch_max_abs"}
         write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
         quantized = Policy(staging)  # loaded as any policy is, to measure it; its policy.json then gains the figures
-        logits = [(policy.classifier.run(None, {"views": f})[0], quantized.classifier.run(None, {"views": f})[0])
+        views = INPUTS["classifier"]
+        logits = [(policy.classifier.run(None, {views: f})[0], quantized.classifier.run(None, {views: f})[0])
                   for f in feeds.classifier]
         meta["quantization"] = {
             "method": "onnxruntime static QDQ: int8 weights per output channel, uint8 activations",
