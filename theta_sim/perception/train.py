@@ -42,6 +42,9 @@ SCHEDULES = ("constant", "cosine")
 VALIDATION_EVERY = 10  # one sample in ten, by id hash, is the validation split
 KEYPOINT_UNIT_M = 0.1  # keypoint targets in tenths of a metre: a hand's keypoints then span about 2 units
 KEYPOINT_BETA = 0.05  # smooth L1 turns quadratic within 5 mm (in KEYPOINT_UNIT_M)
+# Models and batches are kept channels-last (NHWC) in memory while training, which spares oneDNN's convolutions
+# their layout reorders: a training step is faster on a CPU (benchmarks/train_speed.py, docs/benchmarks.md)
+MEMORY_FORMAT = torch.channels_last
 
 
 # Settings that only one of the two models uses: resuming the other compares neither (a classifier's checkpoint
@@ -308,16 +311,15 @@ def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
     images = views.view(b * 3, 3, h, w).float() / 255
     mean = torch.tensor(SEGMENTER_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(SEGMENTER_STD).view(1, 3, 1, 1)
-    return (images - mean) / std, masks.reshape(b * 3, h, w).long()
+    images = ((images - mean) / std).contiguous(memory_format=MEMORY_FORMAT)  # as the training model is
+    return images, masks.reshape(b * 3, h, w).long()
 
 
 def _classifier_batch(views: torch.Tensor, masks: torch.Tensor | None) -> torch.Tensor:
-    """Masked views in stack_views' layout: hand pixels kept, the rest black, in [0, 1]. ``masks`` None: the views
-    are masked already (load_crop_arrays)."""
-    if masks is None:
-        return views.float() / 255
-    keep = masks.repeat_interleave(3, dim=1)
-    return views.float() * keep / 255
+    """Masked views in stack_views' layout: hand pixels kept, the rest black, in [0, 1], channels-last in memory
+    as the training model is. ``masks`` None: the views are masked already (load_crop_arrays)."""
+    batch = views.float() / 255 if masks is None else views.float() * masks.repeat_interleave(3, dim=1) / 255
+    return batch.contiguous(memory_format=MEMORY_FORMAT)
 
 
 AUGMENT_SCALE, AUGMENT_SHIFT = 0.08, 0.05  # +-8 % size, +-5 % of the side: about the crop box's jitter between
@@ -373,7 +375,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
-    model = _build(config)
+    model = _build(config).to(memory_format=MEMORY_FORMAT)
     if world > 1:
         model = nn.parallel.DistributedDataParallel(model)
     optimiser = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
@@ -466,6 +468,7 @@ def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_poin
         in_crops = None if crop_points is None else crop_points[chosen]
         if config.augment:  # scaling and shifting the crops moves no keypoint relative to the wrist
             batch, scale, shift = _augment(batch, generator)
+            batch = batch.contiguous(memory_format=MEMORY_FORMAT)
             if in_crops is not None:  # but it moves them in the crops
                 in_crops = move_points(in_crops, scale, shift, config.crop_size)
         logits, points, maps = _classifier_outputs(model, config, batch)
