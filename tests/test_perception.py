@@ -11,9 +11,10 @@ import torch
 
 from theta_sim.cli import main
 from theta_sim.errors import ThetaSimError
-from theta_sim.joints import bin_centres_deg
+from theta_sim.joints import angle_to_bin, bin_centres_deg
 from theta_sim.perception.bins import expected_angles, predicted_bins, softmax
-from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
+from theta_sim.perception.losses import (expected_angle_loss, focal_loss, inverse_frequency_weights, two_hot,
+                                        two_hot_loss)
 from theta_sim.perception.metrics import angle_metrics, classification_metrics, confusion
 from theta_sim.perception.models import AngleClassifier, Segmenter, load_pretrained
 
@@ -64,6 +65,34 @@ def test_the_angle_loss_is_the_expected_angles_error_in_bin_widths():
     truth = torch.full((1, 15), 130.5)
     assert float(expected_angle_loss(logits, truth, temperature=2.0)) == pytest.approx(1.0)  # 9 deg = one bin
     assert float(expected_angle_loss(logits, truth - 9.0, temperature=2.0)) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_two_hot_targets_split_an_angle_between_its_two_nearest_centres():
+    angles = torch.tensor([[100.0, 130.5, 94.5, 175.5, 91.0, 179.9, 140.2, 97.0, 160.0, 120.0, 133.3, 150.1, 110.0,
+                            170.0, 125.0]])
+    targets = two_hot(angles)
+    assert targets.shape == (1, 15, 10) and torch.allclose(targets.sum(-1), torch.ones(1, 15))
+    centres = torch.as_tensor(bin_centres_deg(), dtype=torch.float32)
+    # the targets' expected value is the angle, held to the outermost centres beyond them
+    assert torch.allclose(targets @ centres, angles.clamp(94.5, 175.5), atol=1e-4)
+    assert ((targets > 0).sum(-1) <= 2).all()  # at most two bins, side by side
+    assert np.array_equal(targets.argmax(-1).numpy(), angle_to_bin(angles.numpy()))  # none on a bin edge here
+    # 100 deg lies 5.5 of 9 deg from 94.5 on the way to 103.5
+    assert targets[0, 0, :2].tolist() == pytest.approx([3.5 / 9, 5.5 / 9])
+    assert targets[0, 4, 0] == 1 and targets[0, 5, 9] == 1  # 91 and 179.9 deg: wholly in the end bins
+
+
+def test_the_two_hot_loss_is_least_for_the_logits_whose_expected_angle_is_the_label():
+    angles = torch.full((1, 15), 133.0)
+    bins = torch.from_numpy(angle_to_bin(angles.numpy())).long()
+    matched = 2.0 * torch.log(two_hot(angles).clamp_min(1e-9))  # softmax at T = 2 gives the targets back
+    certain = torch.full((1, 15, 10), -20.0)
+    certain[..., 4] = 20.0  # all on 133's own bin, centre 130.5
+    assert float(two_hot_loss(matched, angles, bins, None, 2.0)) < float(two_hot_loss(certain, angles, bins, None, 2.0))
+    assert float(expected_angle_loss(matched, angles, 2.0)) == pytest.approx(0.0, abs=1e-4)
+    doubled = torch.full((15, 10), 2.0)
+    assert float(two_hot_loss(certain, angles, bins, doubled, 2.0)) == pytest.approx(
+        2 * float(two_hot_loss(certain, angles, bins, None, 2.0)), rel=1e-6)
 
 
 def test_inverse_frequency_weights_favour_rare_bins():
@@ -203,6 +232,19 @@ def test_training_lowers_the_loss_and_writes_its_records(tiny_policy):
     assert (tiny_policy / "curves-classifier.png").is_file() and (tiny_policy / "curves-segmenter.png").is_file()
     meta = json.loads((tiny_policy / "policy.json").read_text())
     assert meta["image_size"] == [48, 48] and meta["classifier"]["onnx_vs_torch_max_abs"] < 1e-3
+
+
+def test_a_classifier_trained_on_two_hot_targets_learns_and_resumes_only_with_them(tiny_data, tmp_path, capsys):
+    out = tmp_path / "two-hot"
+    argv = ["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--batch", "8", "--width",
+            "0.35", "--model", "classifier", "--bin-targets", "two-hot", "--quiet"]
+    assert main([*argv, "--epochs", "2"]) == 0
+    history = json.loads((out / "metrics-classifier.json").read_text())
+    assert history[1]["train_loss"] < history[0]["train_loss"]
+    assert torch.load(out / "checkpoint-classifier.pt", weights_only=False)["config"]["bin_targets"] == "two-hot"
+    hard = [arg for arg in argv if arg not in ("--bin-targets", "two-hot")]
+    assert main([*hard, "--epochs", "3", "--resume"]) == 2  # the focal loss would mix two trainings in one model
+    assert "other settings" in capsys.readouterr().err
 
 
 def test_resume_continues_from_the_checkpoint(tiny_data, tiny_policy, tmp_path):

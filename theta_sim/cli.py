@@ -275,7 +275,8 @@ def cmd_train(args) -> None:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
                            "angle_loss": args.angle_loss, "fusion": args.fusion,
                            "keypoint_loss": args.keypoint_loss,
-                           "heatmap_loss": args.heatmap_loss} if model == "classifier" else {}
+                           "heatmap_loss": args.heatmap_loss,
+                           "bin_targets": args.bin_targets} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -599,6 +600,11 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--angle-loss", type=float, default=0.0, metavar="W",
                           help="classifier: add W x the expected angle's L1 error in bin widths to the focal loss "
                                "(default %(default)s: the paper's loss alone)")
+    training.add_argument("--bin-targets", choices=("hard", "two-hot"), default="hard",
+                          help="classifier: hard (the paper's focal loss on the true bin) or two-hot (each angle "
+                               "split between its two nearest bin centres, cross-entropy at the inference "
+                               "temperature, so the expected angle is trained too; beyond the paper); default "
+                               "%(default)s")
     training.add_argument("--keypoint-loss", type=float, default=0.0, metavar="W",
                           help="classifier: add W x the error of a read-out of the hand's 3-D keypoints (relative "
                                "to the wrist, from each root's keypoints.csv) from the classifier's features, so "

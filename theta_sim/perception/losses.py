@@ -1,4 +1,5 @@
-"""The paper's training loss: focal loss combined with inverse bin-frequency weights (training side: torch)."""
+"""The paper's training loss: focal loss combined with inverse bin-frequency weights (training side: torch); and,
+beyond the paper, terms that teach the bins' logits where inside its bin an angle lies."""
 
 from __future__ import annotations
 
@@ -39,3 +40,33 @@ def expected_angle_loss(logits: torch.Tensor, angles: torch.Tensor, temperature:
     width = float(bin_edges_deg()[1] - bin_edges_deg()[0])
     expected = F.softmax(logits / temperature, dim=-1) @ centres
     return ((expected - angles).abs() / width).mean()
+
+
+def two_hot(angles: torch.Tensor) -> torch.Tensor:
+    """(..., 15) interior degrees -> (..., 15, 10) targets over the bins: each angle split between the two bin
+    centres around it, so that the targets' expected value over the centres is the angle (angles outside the
+    outermost centres, 94.5 and 175.5 deg, go wholly to the end bin). A two-hot encoding, as DreamerV3 (Hafner et
+    al. 2023, Sec. 2) regresses through a categorical output."""
+    centres = torch.as_tensor(bin_centres_deg(), dtype=angles.dtype)
+    step = centres[1] - centres[0]
+    position = ((angles.clamp(centres[0], centres[-1]) - centres[0]) / step)  # 0 .. 9, in bins
+    lower = position.floor().clamp(max=len(centres) - 2)
+    upper_share = position - lower
+    targets = torch.zeros(*angles.shape, len(centres), dtype=angles.dtype)
+    targets.scatter_(-1, lower.long().unsqueeze(-1), (1 - upper_share).unsqueeze(-1))
+    targets.scatter_add_(-1, (lower.long() + 1).unsqueeze(-1), upper_share.unsqueeze(-1))
+    return targets
+
+
+def two_hot_loss(logits: torch.Tensor, angles: torch.Tensor, bins: torch.Tensor, weights: torch.Tensor | None,
+                 temperature: float) -> torch.Tensor:
+    """Mean over samples and joints of w x the cross-entropy from the two-hot targets of ``angles`` (B, 15) to the
+    softmax of ``logits`` (B, 15, 10) at ``temperature``, w the inverse-frequency weight of the true bin ``bins``.
+    Beyond the paper, in place of the focal loss: a hard bin as target pulls every angle of a bin to its centre,
+    and the softmax at inference's temperature that matches these targets has the true angle as its expected value,
+    while its most likely bin is still the true one (the nearer centre holds the larger share)."""
+    log_p = F.log_softmax(logits / temperature, dim=-1)
+    loss = -(two_hot(angles) * log_p).sum(-1)
+    if weights is not None:
+        loss = loss * weights.gather(1, bins.T).T
+    return loss.mean()

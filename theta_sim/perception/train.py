@@ -33,12 +33,13 @@ from theta_sim.files import write_atomic
 from theta_sim.joints import angle_to_bin
 from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
 from theta_sim.perception.bins import TEMPERATURE
-from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights
+from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights, two_hot_loss
 from theta_sim.perception.models import AngleClassifier, Segmenter
 from theta_sim.twin.cameras import CAMERA_NAMES
 
 MODELS = ("classifier", "segmenter")
 SCHEDULES = ("constant", "cosine")
+BIN_TARGETS = ("hard", "two-hot")  # the focal loss on the true bin (the paper's), or losses.two_hot_loss
 VALIDATION_EVERY = 10  # one sample in ten, by id hash, is the validation split
 KEYPOINT_UNIT_M = 0.1  # keypoint targets in tenths of a metre: a hand's keypoints then span about 2 units
 KEYPOINT_BETA = 0.05  # smooth L1 turns quadratic within 5 mm (in KEYPOINT_UNIT_M)
@@ -51,7 +52,7 @@ MEMORY_FORMAT = torch.channels_last
 # does not care which --segmenter was given, a segmenter's not which --width).
 _ONLY_FOR = {"segmenter": ("segmenter",),
              "classifier": ("width_mult", "crop_size", "crop_margin", "crop_masks", "augment", "angle_loss",
-                            "fusion", "keypoint_loss", "heatmap_loss")}
+                            "fusion", "keypoint_loss", "heatmap_loss", "bin_targets")}
 
 
 def _applying(model: str, settings: dict) -> dict:
@@ -84,6 +85,7 @@ class TrainConfig:
     # the paper; needs each root's keypoints.csv, which operator-hand renders have)
     heatmap_loss: float = 0.0  # classifier with crop_size: weight of the auxiliary term drawing each keypoint's
     # heat map in each view's crop (theta_sim.perception.heatmaps; needs keypoints.csv too)
+    bin_targets: str = "hard"  # classifier: BIN_TARGETS; two-hot puts each angle between its two nearest centres
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -92,6 +94,8 @@ class TrainConfig:
             raise ThetaSimError("epochs and batch must be >= 1 and lr > 0")
         if self.schedule not in SCHEDULES:
             raise ThetaSimError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
+        if self.bin_targets not in BIN_TARGETS:
+            raise ThetaSimError(f"unknown bin targets {self.bin_targets!r}; choose {' or '.join(BIN_TARGETS)}")
         require("segmenter", self.segmenter, SEGMENTERS)
         require("fusion", self.fusion, FUSIONS)
         if min(self.angle_loss, self.keypoint_loss, self.heatmap_loss) < 0:
@@ -472,7 +476,10 @@ def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_poin
             if in_crops is not None:  # but it moves them in the crops
                 in_crops = move_points(in_crops, scale, shift, config.crop_size)
         logits, points, maps = _classifier_outputs(model, config, batch)
-        loss = focal_loss(logits, bins[chosen], weights)
+        if config.bin_targets == "two-hot":
+            loss = two_hot_loss(logits, angle_targets[chosen], bins[chosen], weights, TEMPERATURE)
+        else:
+            loss = focal_loss(logits, bins[chosen], weights)
         if config.angle_loss:
             loss = loss + config.angle_loss * expected_angle_loss(logits, angle_targets[chosen], TEMPERATURE)
         if config.keypoint_loss:
