@@ -22,6 +22,7 @@ bench: $(STAMP) system-deps
 	$(BIN)/python benchmarks/serial_speed.py
 	$(BIN)/python benchmarks/perception_speed.py
 	$(BIN)/python benchmarks/segmenter_int8.py
+	$(BIN)/python benchmarks/train_speed.py
 	$(BIN)/python benchmarks/loop_speed.py
 
 # Regenerate assets/dexhand/*.xml from theta_sim/twin/dimensions.py.

@@ -98,10 +98,10 @@ def main() -> None:
         "",
         machine_line(("torch", "torchvision", "numpy")),
         "",
-        f"Median of {args.rounds} rounds, milliseconds per step (loss, backward pass, Adam's update; random inputs); "
-        "each round times both layouts in turn. The speed-up is the median of the per-round ratios. An epoch: "
-        "the shipped policy's training samples per epoch (nine in ten of its roots) at that median, "
-        "without the validation pass.",
+        f"Median of {args.rounds} rounds, milliseconds per step (loss, backward pass, Adam's update; random "
+        "inputs);\neach round times both layouts in turn. The speed-up is the median of the per-round ratios. "
+        "An epoch:\nthe shipped policy's training samples per epoch (nine in ten of its roots) at that median, "
+        "without the\nvalidation pass.",
         "",
         "| model | batch | channels-first (NCHW) ms | channels-last (NHWC) ms | speed-up | epoch, NCHW (min) "
         "| epoch, NHWC (min) |",
@@ -113,7 +113,7 @@ def main() -> None:
         body.append(f"| {model} | {config.batch} samples, {shape} | {first:.0f} | {last:.0f} | {ratio:.2f}x "
                     f"| {first * steps / 60_000:.1f} | {last * steps / 60_000:.1f} |")
     body += ["", f"Training uses channels-last (`theta_sim.perception.train.MEMORY_FORMAT`); epochs of "
-             f"{RECIPES['classifier'][1]:,} classifier and {RECIPES['segmenter'][1]:,} segmenter samples."]
+             f"{RECIPES['classifier'][1]:,} classifier and\n{RECIPES['segmenter'][1]:,} segmenter samples."]
     path = write_section("training", "\n".join(body) + "\n", args.out)
     print(f"wrote {path}")
 
