@@ -27,3 +27,13 @@ def test_loop_benchmark_writes_its_section(tmp_path):
     text = out.read_text()
     assert "kept" in text and "<!-- loop:start -->" in text and "Glass to command" in text
     assert "| perception |" in text and "Baseline" in text
+
+
+def test_training_benchmark_times_both_layouts_and_writes_its_section(tmp_path):
+    out = tmp_path / "benchmarks.md"
+    out.write_text("# Benchmarks\n\n<!-- other:start -->\nkept\n<!-- other:end -->\n")
+    subprocess.run([sys.executable, str(BENCHMARKS / "train_speed.py"), "--rounds", "1", "--out", str(out)],
+                   check=True, capture_output=True, text=True, timeout=300)
+    text = out.read_text()
+    assert "kept" in text and "<!-- training:start -->" in text
+    assert "| classifier | 32 samples, 96x96 crops |" in text and "| segmenter | 16 samples, 48 views" in text
