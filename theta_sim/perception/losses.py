@@ -46,7 +46,8 @@ def two_hot(angles: torch.Tensor) -> torch.Tensor:
     """(..., 15) interior degrees -> (..., 15, 10) targets over the bins: each angle split between the two bin
     centres around it, so that the targets' expected value over the centres is the angle (angles outside the
     outermost centres, 94.5 and 175.5 deg, go wholly to the end bin). A two-hot encoding, as DreamerV3 (Hafner et
-    al. 2023, Sec. 2) regresses through a categorical output."""
+    al. 2023, "Mastering Diverse Domains through World Models") regresses rewards and values through a categorical
+    output."""
     centres = torch.as_tensor(bin_centres_deg(), dtype=angles.dtype)
     step = centres[1] - centres[0]
     position = ((angles.clamp(centres[0], centres[-1]) - centres[0]) / step)  # 0 .. 9, in bins
