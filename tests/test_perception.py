@@ -292,6 +292,33 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
     assert "cosine schedule fixes --epochs" in capsys.readouterr().err
 
 
+def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tiny_data, tiny_policy, tmp_path,
+                                                                               monkeypatch):
+    from theta_sim.perception import train
+
+    other = tmp_path / "other"
+    shutil.copytree(tiny_data, other)
+    config = train.TrainConfig(crop_size=32, crop_masks=str(tiny_policy))
+    cache = tmp_path / "cache"
+    fresh = train.load_crop_arrays([tiny_data], config, progress=False, workers=1, cache=cache)
+    assert len(list(cache.glob("crops-*.npy"))) == 2  # the views and the boxes of one root
+    cut = []
+    real_cut = train._cut_crops
+    monkeypatch.setattr(train, "_cut_crops", lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
+    both = train.load_crop_arrays([tiny_data, other], config, progress=False, workers=1, cache=cache)
+    assert cut == [1] and len(list(cache.glob("crops-*.npy"))) == 4  # only the new root was cut
+    count = len(fresh[0])
+    for kept, first, second in zip((both[0], both[4]), (fresh[0], fresh[4]), (fresh[0], fresh[4])):
+        assert np.array_equal(kept[:count], first) and np.array_equal(kept[count:], second)  # same images
+    again = train.load_crop_arrays([other, tiny_data], config, progress=False, workers=1, cache=cache)
+    assert cut == [1] and np.array_equal(again[0], np.concatenate([both[0][count:], both[0][:count]]))
+    assert np.array_equal(again[2], np.concatenate([both[2][count:], both[2][:count]]))  # angles follow the rows
+    part = train.load_crop_arrays([tiny_data, other], train.TrainConfig(crop_size=32, crop_masks=str(tiny_policy),
+                                                                         max_samples=count + 3),
+                                  progress=False, workers=1, cache=cache)
+    assert cut == [1, 1] and np.array_equal(part[0], both[0][:count + 3])  # a root cut short is cached apart
+
+
 def test_keypoint_targets_are_each_samples_keypoints_relative_to_its_wrist(tiny_data, tmp_path):
     import csv
 

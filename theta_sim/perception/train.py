@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
-from theta_sim.joints import angle_to_bin
+from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
 from theta_sim.perception.bins import TEMPERATURE
 from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights, two_hot_loss
@@ -202,47 +202,69 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
                      cache: Path | None = None):
     """load_arrays for a cropping classifier: views (N, 9, size, size) uint8 already masked and cut (no masks:
     None), angles, the validation flags and the boxes cut (N, 3 views, 4) int32, (x0, y0, x1, y1) in each view's
-    pixels. ``workers`` processes read and cut (default: the CPU count). With ``cache`` (a folder) the cut views
-    and their boxes are kept in .npy files named by what made them (roots, crop, segmenter), so a resumed run does
-    not cut them again."""
-    from concurrent.futures import ProcessPoolExecutor
-
+    pixels. ``workers`` processes read and cut (default: the CPU count). With ``cache`` (a folder) each root's cut
+    views and boxes are kept in .npy files named by what made them (root, count, crop, segmenter), so a resumed
+    run does not cut them again, and a run that adds a root cuts only that root."""
     from theta_sim.dataset.labels import load_labels
 
     crop = config.crop.to_dict()
-    tasks, angles, validation = [], [], []
+    per_root, angles, validation = [], [], []
+    remaining = config.max_samples
     for root in map(Path, roots):
-        for record in load_labels(root).records:
-            tasks.append((root, record.views, record.masks, crop))
-            angles.append(record.angles)
-            validation.append(is_validation(record.sample_id, root))
-    count = len(tasks) if config.max_samples is None else min(len(tasks), config.max_samples)
-    angles, validation = np.array(angles[:count], np.float32), np.array(validation[:count], bool)
-    cached = None
-    if cache is not None:
-        source = Path(config.crop_masks) if config.crop_masks else None
-        stamp = None if source is None or source.is_dir() else [source.stat().st_size, source.stat().st_mtime_ns]
-        key = json.dumps([[str(Path(r).resolve()) for r in roots], count, crop, config.crop_masks, stamp])
-        cached = Path(cache) / f"crops-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
-        cached_boxes = cached.with_suffix(".boxes.npy")
-        if cached.is_file() and cached_boxes.is_file():
-            return np.load(cached), None, angles, validation, np.load(cached_boxes)
+        records = load_labels(root).records
+        if remaining is not None:
+            records, remaining = records[:remaining], remaining - min(remaining, len(records))
+        per_root.append((root, [(root, record.views, record.masks, crop) for record in records]))
+        angles += [record.angles for record in records]
+        validation += [is_validation(record.sample_id, root) for record in records]
+    count = len(angles)
     views = np.empty((count, 9, config.crop_size, config.crop_size), np.uint8)
     boxes = np.empty((count, 3, 4), np.int32)
-    workers = workers or os.cpu_count() or 1
-    segmenter = crop_segmenter(config.crop_masks)
+    to_cut, start = [], 0  # (root's tasks, its first row, its cache files) for the roots no cache holds
+    for root, tasks in per_root:
+        rows = slice(start, start + len(tasks))
+        files = _crop_cache_files(cache, root, len(tasks), crop, config.crop_masks) if cache is not None else None
+        if files is not None and all(path.is_file() for path in files):
+            views[rows], boxes[rows] = np.load(files[0]), np.load(files[1])
+        else:
+            to_cut.append((tasks, rows, files))
+        start += len(tasks)
+    if to_cut:
+        _cut_crops(to_cut, views, boxes, workers or os.cpu_count() or 1, config.crop_masks, progress)
+    return views, None, np.array(angles, np.float32).reshape(count, len(JOINT_NAMES)), np.array(validation, bool), boxes
+
+
+def _crop_cache_files(cache: Path, root: Path, count: int, crop: dict, crop_masks: str | None):
+    """The (views, boxes) .npy files that keep ``root``'s first ``count`` cut samples in ``cache``."""
+    source = Path(crop_masks) if crop_masks else None
+    stamp = None if source is None or source.is_dir() else [source.stat().st_size, source.stat().st_mtime_ns]
+    key = json.dumps([str(root.resolve()), count, crop, crop_masks, stamp])
+    views = Path(cache) / f"crops-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
+    return views, views.with_suffix(".boxes.npy")
+
+
+def _cut_crops(to_cut, views: np.ndarray, boxes: np.ndarray, workers: int, crop_masks: str | None,
+               progress: bool) -> None:
+    """Cut the samples of ``to_cut`` ((tasks, rows, cache files or None) per root) into ``views`` and ``boxes``
+    at their rows, one pool for all roots, and keep each root's cut in its cache files."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    tasks = [task for root_tasks, _, _ in to_cut for task in root_tasks]
+    rows = np.concatenate([np.arange(r.start, r.stop) for _, r, _ in to_cut])
+    segmenter = crop_segmenter(crop_masks)
     with ProcessPoolExecutor(workers, initializer=_init_crop_worker, initargs=(segmenter,)) as pool:
-        results = pool.map(_crop_sample, tasks[:count], chunksize=32)
-        for i, (cut, cut_boxes) in enumerate(tqdm(results, total=count, desc="cutting hands", unit="sample",
-                                                  disable=not progress)):
-            views[i], boxes[i] = cut, cut_boxes
-    if cached is not None:
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        for path, array in ((cached_boxes, boxes), (cached, views)):
+        results = pool.map(_crop_sample, tasks, chunksize=32)
+        for row, (cut, cut_boxes) in zip(rows, tqdm(results, total=len(tasks), desc="cutting hands",
+                                                    unit="sample", disable=not progress)):
+            views[row], boxes[row] = cut, cut_boxes
+    for _, r, files in to_cut:
+        if files is None:
+            continue
+        files[0].parent.mkdir(parents=True, exist_ok=True)
+        for path, array in zip(files, (views[r], boxes[r])):
             partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npy")  # DDP ranks each write their own
             np.save(partial, array)
             partial.replace(path)
-    return views, None, angles, validation, boxes
 
 
 def keypoint_targets(roots: list[Path], count: int | None = None) -> np.ndarray:
