@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -296,27 +297,55 @@ def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tin
                                                                                monkeypatch):
     from theta_sim.perception import train
 
-    other = tmp_path / "other"
+    other = tmp_path / "other"  # the same images, its samples in reverse order: a root mixed up shows
     shutil.copytree(tiny_data, other)
-    config = train.TrainConfig(crop_size=32, crop_masks=str(tiny_policy))
+    header, *rows = (other / "labels.csv").read_text().splitlines()
+    (other / "labels.csv").write_text("\n".join([header, *rows[::-1]]) + "\n")
+    policy = tmp_path / "policy"
+    shutil.copytree(tiny_policy, policy)
+    config = train.TrainConfig(crop_size=32, crop_masks=str(policy))
     cache = tmp_path / "cache"
-    fresh = train.load_crop_arrays([tiny_data], config, progress=False, workers=1, cache=cache)
+
+    def uncached(roots, run_config=config):
+        return train.load_crop_arrays(roots, run_config, progress=False, workers=1)
+
+    def cached(roots, run_config=config):
+        return train.load_crop_arrays(roots, run_config, progress=False, workers=1, cache=cache)
+
+    def same(got, expected):
+        return all(np.array_equal(a, b) for a, b in zip(got, expected) if a is not None)  # masks: None
+
+    expected = {"both": uncached([tiny_data, other]), "again": uncached([other, tiny_data])}  # cut afresh
+    count = len(expected["both"][0]) // 2
+    short = train.TrainConfig(crop_size=32, crop_masks=str(policy), max_samples=count + 3)  # the second root cut short
+    expected["part"] = uncached([tiny_data, other], short)
+    fresh = cached([tiny_data])
     assert len(list(cache.glob("crops-*.npy"))) == 2  # the views and the boxes of one root
     cut = []
     real_cut = train._cut_crops
     monkeypatch.setattr(train, "_cut_crops", lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
-    both = train.load_crop_arrays([tiny_data, other], config, progress=False, workers=1, cache=cache)
+    both = cached([tiny_data, other])
     assert cut == [1] and len(list(cache.glob("crops-*.npy"))) == 4  # only the new root was cut
-    count = len(fresh[0])
-    for kept, first, second in zip((both[0], both[4]), (fresh[0], fresh[4]), (fresh[0], fresh[4])):
-        assert np.array_equal(kept[:count], first) and np.array_equal(kept[count:], second)  # same images
-    again = train.load_crop_arrays([other, tiny_data], config, progress=False, workers=1, cache=cache)
-    assert cut == [1] and np.array_equal(again[0], np.concatenate([both[0][count:], both[0][:count]]))
-    assert np.array_equal(again[2], np.concatenate([both[2][count:], both[2][:count]]))  # angles follow the rows
-    part = train.load_crop_arrays([tiny_data, other], train.TrainConfig(crop_size=32, crop_masks=str(tiny_policy),
-                                                                         max_samples=count + 3),
-                                  progress=False, workers=1, cache=cache)
-    assert cut == [1, 1] and np.array_equal(part[0], both[0][:count + 3])  # a root cut short is cached apart
+    assert len(fresh[0]) == count
+    assert same(both, expected["both"])  # views, angles, validation flags and boxes
+    assert not np.array_equal(both[2][:count], both[2][count:])  # the roots' rows do differ
+    again = cached([other, tiny_data])
+    assert cut == [1] and same(again, expected["again"])  # both from the cache, in the asked order
+    part = cached([tiny_data, other], short)
+    assert cut == [1, 1] and same(part, expected["part"])  # a root cut short is cached apart
+
+    def a_second_later(path):
+        os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 1_000_000_000))
+
+    (other / "labels.csv").write_text("\n".join([header, *rows]) + "\n")  # rendered again in place: same count
+    a_second_later(other / "labels.csv")
+    cached([tiny_data, other])
+    assert cut == [1, 1, 1]
+    segmenter = policy / "segmenter.onnx"
+    segmenter.write_bytes(segmenter.read_bytes())  # a new segmenter shipped in the same folder
+    a_second_later(segmenter)
+    cached([tiny_data])
+    assert cut == [1, 1, 1, 1]
 
 
 def test_keypoint_targets_are_each_samples_keypoints_relative_to_its_wrist(tiny_data, tmp_path):

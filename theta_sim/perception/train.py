@@ -222,10 +222,13 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
     boxes = np.empty((count, 3, 4), np.int32)
     to_cut, start = [], 0  # (root's tasks, its first row, its cache files) for the roots no cache holds
     for root, tasks in per_root:
+        if not tasks:  # max_samples ran out before this root
+            continue
         rows = slice(start, start + len(tasks))
         files = _crop_cache_files(cache, root, len(tasks), crop, config.crop_masks) if cache is not None else None
         if files is not None and all(path.is_file() for path in files):
-            views[rows], boxes[rows] = np.load(files[0]), np.load(files[1])
+            # mapped, not loaded: a root's cut views are gigabytes, copied straight into their rows
+            views[rows], boxes[rows] = np.load(files[0], mmap_mode="r"), np.load(files[1])
         else:
             to_cut.append((tasks, rows, files))
         start += len(tasks)
@@ -235,12 +238,32 @@ def load_crop_arrays(roots: list[Path], config: TrainConfig, progress: bool = Tr
 
 
 def _crop_cache_files(cache: Path, root: Path, count: int, crop: dict, crop_masks: str | None):
-    """The (views, boxes) .npy files that keep ``root``'s first ``count`` cut samples in ``cache``."""
-    source = Path(crop_masks) if crop_masks else None
-    stamp = None if source is None or source.is_dir() else [source.stat().st_size, source.stat().st_mtime_ns]
-    key = json.dumps([str(root.resolve()), count, crop, crop_masks, stamp])
+    """The (views, boxes) .npy files that keep ``root``'s first ``count`` cut samples in ``cache``. Their name
+    changes with whatever changes the cut: the root's labels.csv (a root rendered again in place), the crop, and
+    the segmenter's files (a policy folder whose segmenter was replaced, a checkpoint trained on)."""
+    from theta_sim.dataset.layout import LABELS_CSV
+
+    masks = None
+    if crop_masks:
+        source = Path(crop_masks).resolve()
+        made_by = [source / "policy.json", source / _policy_segmenter_file(source)] if source.is_dir() else [source]
+        masks = [str(source)] + [_file_stamp(path) for path in made_by]
+    key = json.dumps([str(root.resolve()), _file_stamp(root / LABELS_CSV), count, crop, masks])
     views = Path(cache) / f"crops-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
     return views, views.with_suffix(".boxes.npy")
+
+
+def _file_stamp(path: Path) -> list:
+    """[size, modification time in ns] of a file: what changes when it is written again."""
+    status = path.stat()
+    return [status.st_size, status.st_mtime_ns]
+
+
+def _policy_segmenter_file(policy: Path) -> str:
+    """The segmenter file a policy folder names in its policy.json."""
+    from theta_sim.perception.policy import read_policy_json
+
+    return read_policy_json(policy)["files"]["segmenter"]
 
 
 def _cut_crops(to_cut, views: np.ndarray, boxes: np.ndarray, workers: int, crop_masks: str | None,
