@@ -34,7 +34,8 @@ LAYOUTS = {"channels-first (NCHW)": torch.contiguous_format, "channels-last (NHW
 # the shipped recipes (MODEL_CARD.md's commands) and their training samples per epoch (nine in ten of the roots)
 RECIPES = {
     "classifier": (train.TrainConfig(model="classifier", batch=32, width_mult=0.75, crop_size=96, angle_loss=1.0,
-                                      augment=True, heatmap_loss=1.0, schedule="cosine"), 36_000),
+                                      augment=True, heatmap_loss=1.0, schedule="cosine", bin_targets="two-hot"),
+                   45_000),
     "segmenter": (train.TrainConfig(model="segmenter", size=(192, 144), batch=16, schedule="cosine"), 18_000),
 }
 
