@@ -270,6 +270,7 @@ def cmd_train(args) -> None:
 
         # whole views are loaded here, before train() reads the keypoints: a root without them fails now instead
         keypoint_targets(args.data, args.max_samples)
+    init_from = str(resolve_policy(args.init_from).resolve()) if args.init_from else None
     arrays = None
     for model in models:
         classifier_only = {"crop_size": args.crop, "crop_masks": crop_masks, "augment": args.augment,
@@ -280,7 +281,7 @@ def cmd_train(args) -> None:
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
-                             schedule=args.schedule, **classifier_only)
+                             schedule=args.schedule, init_from=init_from, **classifier_only)
         cropping = config.crop_size is not None
         if not cropping and arrays is None:  # whole views: one decode serves both models
             arrays = load_arrays(args.data, size, args.max_samples, progress=not args.quiet)
@@ -585,6 +586,10 @@ def build_parser() -> argparse.ArgumentParser:
                                "%(default)s, since synthetic operator hands are mostly not gloved in red)")
     training.add_argument("--pretrained", metavar="FILE", help="local torchvision weights to start from (the early "
                           "layers are then frozen, as in the paper)")
+    training.add_argument("--init-from", metavar="POLICY",
+                          help="start from this policy's networks (a folder or shipped name, e.g. theta-crop), "
+                               "read back from its ONNX files: to go on training a shipped policy, on real "
+                               "webcam data for instance; give its --width, --fusion and --segmenter")
     training.add_argument("--crop", type=int, metavar="N",
                           help="classifier: cut each view to an N x N square around its segmented hand (beyond the "
                                "paper, which feeds whole views; default: whole views at --size)")

@@ -86,6 +86,7 @@ class TrainConfig:
     heatmap_loss: float = 0.0  # classifier with crop_size: weight of the auxiliary term drawing each keypoint's
     # heat map in each view's crop (theta_sim.perception.heatmaps; needs keypoints.csv too)
     bin_targets: str = "hard"  # classifier: BIN_TARGETS; two-hot puts each angle between its two nearest centres
+    init_from: str | None = None  # a policy folder whose network (classifier or segmenter) training starts from
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -104,6 +105,8 @@ class TrainConfig:
         if self.heatmap_loss and self.crop_size is None:
             raise ThetaSimError("heatmap_loss (--heatmap-loss) draws the keypoints in the hand crops: give a "
                                 "crop_size too (--crop N, e.g. --crop 96)")
+        if self.init_from is not None and self.pretrained is not None:
+            raise ThetaSimError("start from a policy (init_from) or from torchvision weights (pretrained), not both")
         if self.crop_masks is not None and self.crop_size is None:
             raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
 
@@ -354,6 +357,36 @@ def _build(config: TrainConfig) -> nn.Module:
     return model
 
 
+CALIBRATION_SAMPLES = 64  # training samples whose activations set the batch norms of a policy's network
+
+
+def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, train_index: np.ndarray) -> None:
+    """Load the ONNX network of the policy ``config.init_from`` names into ``model`` (onnx_weights), after checking
+    that the policy's architecture is the one ``config`` builds."""
+    from theta_sim.perception.onnx_weights import load_onnx_weights
+    from theta_sim.perception.policy import read_policy_json
+
+    folder = Path(config.init_from)
+    meta = read_policy_json(folder)
+    shipped = meta.get(config.model, {})
+    if config.model == "classifier":
+        wanted = {"width_mult": config.width_mult, "fusion": config.fusion}
+        given = {"width_mult": shipped.get("width_mult"), "fusion": shipped.get("fusion", "stack")}
+        flags = f"--width {given['width_mult']} --fusion {given['fusion']}"
+    else:
+        wanted, given = {"arch": config.segmenter}, {"arch": shipped.get("arch")}
+        flags = f"--segmenter {given['arch']}"
+    if wanted != given:
+        raise ThetaSimError(f"{folder}'s {config.model} is {given}, not {wanted}: train with {flags} to start "
+                            f"from it")
+    chosen = np.sort(np.random.default_rng(config.seed).choice(
+        train_index, min(CALIBRATION_SAMPLES, len(train_index)), replace=False))
+    batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
+    inputs = _classifier_batch(batch_views, batch_masks) if config.model == "classifier" else \
+        _segmenter_batch(batch_views, batch_masks)[0]
+    load_onnx_weights(model, folder / meta["files"][config.model], inputs.contiguous())
+
+
 def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
     """(B, 9, H, W) uint8 views and (B, 3, H, W) masks -> (3B, 3, H, W) normalised images and (3B, H, W) targets."""
     b, _, h, w = views.shape
@@ -424,12 +457,16 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     train_index, val_index = np.flatnonzero(~validation), np.flatnonzero(validation)
     if len(train_index) == 0:
         raise ThetaSimError("no training samples (every sample fell into the validation split)")
-    model = _build(config).to(memory_format=MEMORY_FORMAT)
+    model = _build(config)
+    resuming = resume and checkpoint_path.is_file()
+    if config.init_from and not resuming:  # a resumed run's weights come from its checkpoint
+        _start_from_policy(model, config, views, masks, train_index)
+    model = model.to(memory_format=MEMORY_FORMAT)
     if world > 1:
         model = nn.parallel.DistributedDataParallel(model)
     optimiser = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
     history, start = History(), 0
-    if resume and checkpoint_path.is_file():
+    if resuming:
         state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
         # With a constant learning rate more epochs may follow (a longer run is the same run continued); any other
         # change of settings would mix two trainings in one model. Settings newer than the checkpoint take their
