@@ -54,8 +54,10 @@ def test_training_from_a_policy_starts_from_its_weights(tiny_data, tiny_policy, 
     from theta_sim.cli import main
 
     out = tmp_path / "go-on"
-    common = ["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--size", "48x48",
-              "--epochs", "1", "--batch", "8", "--init-from", str(tiny_policy), "--quiet"]
+    # the policy's classifier saw whole 48x48 views; convolutions take crops of any size
+    common = ["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
+              "--crop-masks", str(tiny_policy), "--epochs", "1", "--batch", "8", "--init-from", str(tiny_policy),
+              "--quiet"]
     assert main(common + ["--width", "0.5"]) != 0
     assert "--width 0.35" in capsys.readouterr().err  # it says what to give
     assert main(common + ["--width", "0.35", "--lr", "1e-12"]) == 0  # a step too small to move a weight
@@ -66,3 +68,4 @@ def test_training_from_a_policy_starts_from_its_weights(tiny_data, tiny_policy, 
     shipped = {t.name: numpy_helper.to_array(t) for t in graph.initializer}[first_conv.input[1]]
     assert np.allclose(state["model"]["net.features.0.0.weight"].numpy(), shipped, atol=1e-6)
     assert json.loads((out / "metrics-classifier.json").read_text())[0]["epoch"] == 1
+    assert json.loads((out / "policy.json").read_text())["classifier"]["started_from"] == tiny_policy.name

@@ -148,6 +148,9 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
                            "fusion": classifier_config.fusion,
                            "trained_on": "segmenter masks" if classifier_config.crop_masks else "true masks",
+                           # the policy folder its training went on from (train --init-from)
+                           **({"started_from": Path(classifier_config.init_from).name}
+                              if classifier_config.init_from else {}),
                            "onnx_vs_torch_max_abs": difference},
             "segmenter": chosen.meta,
             **({"card": card} if card else {})}

@@ -147,6 +147,10 @@ def _difference(model: nn.Module, path: Path, inputs: torch.Tensor) -> float:
     import onnxruntime as ort
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    wanted = session.get_inputs()[0].shape[2:]  # fixed when exported: a policy runs at one size
+    if all(isinstance(side, int) for side in wanted) and list(inputs.shape[2:]) != list(wanted):
+        # trained on at another size (a whole-view policy's classifier going on with crops): checked at its own
+        inputs = nn.functional.interpolate(inputs, size=tuple(wanted), mode="bilinear", align_corners=False)
     feed = {session.get_inputs()[0].name: inputs.contiguous().numpy()}
     with torch.no_grad():
         difference = float(np.abs(session.run(None, feed)[0] - model(inputs).numpy()).max())
