@@ -78,6 +78,8 @@ def write_card(args: argparse.Namespace) -> None:
               "stem": "9 channels, a first convolution and block of its own for each view (fusion \"stem\")"
               }.get(meta["classifier"].get("fusion"), "9 channels")
     last = {m: h[-1] for m, h in history.items()}
+    started_from = meta["classifier"].get("started_from")  # train --init-from: these epochs came on top of its own
+    went_on = f", going on from the policy {started_from}" if started_from else ""
     card = f"""# Model card: {meta['name']}
 
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
@@ -95,7 +97,7 @@ weights: none can be downloaded on the machine that trained it).
 ```
 
 Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Training wall time (epochs summed):
-classifier {train_seconds['classifier'] / 60:.1f} min ({len(history['classifier'])} epochs), segmenter
+classifier {train_seconds['classifier'] / 60:.1f} min ({len(history['classifier'])} epochs{went_on}), segmenter
 {train_seconds['segmenter'] / 60:.1f} min ({len(history['segmenter'])} epoch{'s' if len(history['segmenter']) > 1 else ''}). Last epoch on the validation split
 (one sample in ten of the training roots): classifier bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
 MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
