@@ -63,10 +63,8 @@ def _onnx_layers(path: Path) -> list[tuple[np.ndarray, np.ndarray | None]]:
 
     try:
         graph = onnx.load(str(path)).graph
-    except (OSError, ValueError, onnx.onnx_cpp2py_export.checker.ValidationError) as error:
-        raise ThetaSimError(f"cannot read {path}: {error}") from None
-    except Exception as error:  # protobuf's DecodeError: a truncated or foreign file
-        raise ThetaSimError(f"cannot read {path} as ONNX: {error}") from None
+    except Exception as error:  # a missing file (OSError), or protobuf's DecodeError for a truncated or foreign one
+        raise ThetaSimError(f"cannot read {path} as ONNX: {type(error).__name__}: {error}") from None
     constants = {tensor.name: numpy_helper.to_array(tensor) for tensor in graph.initializer}
     for node in graph.node:  # the TorchScript exporter keeps some folded tensors as Constant nodes
         if node.op_type == "Constant" and node.attribute and node.attribute[0].HasField("t"):
