@@ -23,7 +23,6 @@ from torch import nn
 
 from theta_sim.errors import ThetaSimError
 
-TOLERANCE = 1e-3  # largest |torch - onnxruntime| accepted after loading, in logits (export.TOLERANCE's)
 _LAYERS = (nn.Conv2d, nn.Linear)
 
 
@@ -106,7 +105,7 @@ def _layers_in_running_order(model: nn.Module, example: torch.Tensor):
         seen.add(name)
         ran.append((name, module))
         if i + 1 < len(events):
-            next_name, following, following_input, _ = events[i + 1]
+            _, following, following_input, _ = events[i + 1]
             if isinstance(following, nn.BatchNorm2d) and following_input is output:
                 norm_after[name] = following
     return ran, norm_after
@@ -143,6 +142,8 @@ def _calibrate(model: nn.Module, inputs: torch.Tensor, norms: dict[str, nn.Batch
 
 def _difference(model: nn.Module, path: Path, inputs: torch.Tensor) -> float:
     import onnxruntime as ort
+
+    from theta_sim.perception.export import TOLERANCE  # the export's own check, the same bound on the way back
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     wanted = session.get_inputs()[0].shape[2:]  # fixed when exported: a policy runs at one size

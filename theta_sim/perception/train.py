@@ -368,13 +368,13 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
 
     folder = Path(config.init_from)
     meta = read_policy_json(folder)
-    shipped = meta.get(config.model, {})
+    theirs = meta.get(config.model, {})
     if config.model == "classifier":
         wanted = {"width_mult": config.width_mult, "fusion": config.fusion}
-        given = {"width_mult": shipped.get("width_mult"), "fusion": shipped.get("fusion", "stack")}
+        given = {"width_mult": theirs.get("width_mult"), "fusion": theirs.get("fusion", "stack")}
         flags = f"--width {given['width_mult']} --fusion {given['fusion']}"
     else:
-        wanted, given = {"arch": config.segmenter}, {"arch": shipped.get("arch")}
+        wanted, given = {"arch": config.segmenter}, {"arch": theirs.get("arch")}
         flags = f"--segmenter {given['arch']}"
     if wanted != given:
         raise ThetaSimError(f"{folder}'s {config.model} is {given}, not {wanted}: train with {flags} to start "
