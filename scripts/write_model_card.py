@@ -80,10 +80,12 @@ def write_card(args: argparse.Namespace) -> None:
     last = {m: h[-1] for m, h in history.items()}
     started_from = meta["classifier"].get("started_from")  # train --init-from: these epochs came on top of its own
     went_on = f", going on from the policy {started_from}" if started_from else ""
+    lineage = (f"\nIts classifier went on from the classifier of the policy {started_from} as it was when this one "
+               f"trained,\nitself trained from scratch here." if started_from else "")
     card = f"""# Model card: {meta['name']}
 
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
-weights: none can be downloaded on the machine that trained it).
+weights: none can be downloaded on the machine that trained it).{lineage}
 
 - Segmenter: {meta['segmenter']['arch']}, classifier: MobileNetV2 x{meta['classifier']['width_mult']}, {fusion},
   15 x 10 bins; {inputs}; HSV filter: {'none' if meta['hsv_band'] is None else meta['hsv_band']}; softmax temperature {meta['temperature']}.
