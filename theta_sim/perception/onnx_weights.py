@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from theta_sim.errors import ThetaSimError
+from theta_sim.perception.export import TOLERANCE  # the export's own check, the same bound on the way back
 
 _LAYERS = (nn.Conv2d, nn.Linear)
 
@@ -142,8 +143,6 @@ def _calibrate(model: nn.Module, inputs: torch.Tensor, norms: dict[str, nn.Batch
 
 def _difference(model: nn.Module, path: Path, inputs: torch.Tensor) -> float:
     import onnxruntime as ort
-
-    from theta_sim.perception.export import TOLERANCE  # the export's own check, the same bound on the way back
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     wanted = session.get_inputs()[0].shape[2:]  # fixed when exported: a policy runs at one size
