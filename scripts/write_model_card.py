@@ -80,8 +80,9 @@ def write_card(args: argparse.Namespace) -> None:
     last = {m: h[-1] for m, h in history.items()}
     started_from = meta["classifier"].get("started_from")  # train --init-from: these epochs came on top of its own
     went_on = f", going on from the policy {started_from}" if started_from else ""
+    # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     lineage = (f"\nIts classifier went on from the classifier of the policy {started_from} as it was when this one "
-               f"trained,\nitself trained from scratch here." if started_from else "")
+               f"trained\n(how that one was made: the sections below)." if started_from else "")
     card = f"""# Model card: {meta['name']}
 
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
