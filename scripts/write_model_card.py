@@ -78,11 +78,14 @@ def write_card(args: argparse.Namespace) -> None:
               "stem": "9 channels, a first convolution and block of its own for each view (fusion \"stem\")"
               }.get(meta["classifier"].get("fusion"), "9 channels")
     last = {m: h[-1] for m, h in history.items()}
-    started_from = meta["classifier"].get("started_from")  # train --init-from: these epochs came on top of its own
-    went_on = f", going on from the policy {started_from}" if started_from else ""
+    # train --init-from: these epochs came on top of the starting policy's own
+    started_from = {m: meta[m].get("started_from") for m in ("classifier", "segmenter")}
+    went_on = {m: f", going on from the policy {policy}" if policy else "" for m, policy in started_from.items()}
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
-    lineage = (f"\nIts classifier went on from the classifier of the policy {started_from} as it was when this one "
-               f"trained\n(how that one was made: the sections below)." if started_from else "")
+    lineage = "".join(f"\nIts {m} went on from the {m} of the policy {policy} as it was when this one trained\n"
+                      f"(how that one was made: the sections below)." for m, policy in started_from.items() if policy)
+    wall_time = {m: f"{train_seconds[m] / 60:.1f} min ({len(h)} epoch{'s' if len(h) > 1 else ''}{went_on[m]})"
+                 for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
 
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
@@ -100,8 +103,8 @@ weights: none can be downloaded on the machine that trained it).{lineage}
 ```
 
 Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Training wall time (epochs summed):
-classifier {train_seconds['classifier'] / 60:.1f} min ({len(history['classifier'])} epochs{went_on}), segmenter
-{train_seconds['segmenter'] / 60:.1f} min ({len(history['segmenter'])} epoch{'s' if len(history['segmenter']) > 1 else ''}). Last epoch on the validation split
+classifier {wall_time['classifier']}, segmenter
+{wall_time['segmenter']}. Last epoch on the validation split
 (one sample in ten of the training roots): classifier bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
 MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
 {last['segmenter'].get('val_iou', 0):.3f}. Curves: `curves-classifier.png`, `curves-segmenter.png`.

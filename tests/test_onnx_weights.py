@@ -69,3 +69,18 @@ def test_training_from_a_policy_starts_from_its_weights(tiny_data, tiny_policy, 
     assert np.allclose(state["model"]["net.features.0.0.weight"].numpy(), shipped, atol=1e-6)
     assert json.loads((out / "metrics-classifier.json").read_text())[0]["epoch"] == 1
     assert json.loads((out / "policy.json").read_text())["classifier"]["started_from"] == tiny_policy.name
+
+
+def test_a_segmenter_trained_on_from_a_policy_says_so_where_it_ships(tiny_data, tiny_policy, tmp_path):
+    from theta_sim.cli import main
+    from theta_sim.perception.export import segmenter_source
+
+    out = tmp_path / "segmenter-go-on"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "segmenter", "--size", "48x48",
+                 "--epochs", "1", "--batch", "8", "--init-from", str(tiny_policy), "--quiet"]) == 0
+    # a policy that ships this segmenter (write_policy, scripts/swap_segmenter.py) records where it started
+    assert segmenter_source(out / "checkpoint-segmenter.pt").meta["started_from"] == tiny_policy.name
+    from_scratch = tmp_path / "segmenter-new"
+    assert main(["train", "--data", str(tiny_data), "--out", str(from_scratch), "--model", "segmenter", "--size",
+                 "48x48", "--epochs", "1", "--batch", "8", "--quiet"]) == 0
+    assert "started_from" not in segmenter_source(from_scratch / "checkpoint-segmenter.pt").meta

@@ -103,7 +103,10 @@ def segmenter_source(source: Path) -> SegmenterSource:
     width, height = config.size
     onnx = source.with_suffix(".onnx")
     difference = export_onnx(model, torch.rand(1, 3, height, width), onnx, "image", "logits")
-    return SegmenterSource(onnx, config.size, None, {"arch": config.segmenter, "onnx_vs_torch_max_abs": difference})
+    return SegmenterSource(onnx, config.size, None, {"arch": config.segmenter, "onnx_vs_torch_max_abs": difference,
+                                                     # the policy whose segmenter its training went on from
+                                                     **({"started_from": Path(config.init_from).name}
+                                                        if config.init_from else {})})
 
 
 def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, name: str,
