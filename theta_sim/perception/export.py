@@ -104,9 +104,12 @@ def segmenter_source(source: Path) -> SegmenterSource:
     onnx = source.with_suffix(".onnx")
     difference = export_onnx(model, torch.rand(1, 3, height, width), onnx, "image", "logits")
     return SegmenterSource(onnx, config.size, None, {"arch": config.segmenter, "onnx_vs_torch_max_abs": difference,
-                                                     # the policy whose segmenter its training went on from
-                                                     **({"started_from": Path(config.init_from).name}
-                                                        if config.init_from else {})})
+                                                     **_lineage(config)})
+
+
+def _lineage(config: TrainConfig) -> dict:
+    """What a network's policy.json entry says of the policy folder its training went on from (train --init-from)."""
+    return {"started_from": Path(config.init_from).name} if config.init_from else {}
 
 
 def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, name: str,
@@ -151,9 +154,7 @@ def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, nam
             "classifier": {"arch": "mobilenet_v2", "width_mult": classifier_config.width_mult,
                            "fusion": classifier_config.fusion,
                            "trained_on": "segmenter masks" if classifier_config.crop_masks else "true masks",
-                           # the policy folder its training went on from (train --init-from)
-                           **({"started_from": Path(classifier_config.init_from).name}
-                              if classifier_config.init_from else {}),
+                           **_lineage(classifier_config),
                            "onnx_vs_torch_max_abs": difference},
             "segmenter": chosen.meta,
             **({"card": card} if card else {})}
