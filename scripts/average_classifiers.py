@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -45,6 +46,8 @@ def average(args: argparse.Namespace) -> None:
         raise ThetaSimError("averaging needs two or more policies")
     if (args.out / POLICY_JSON).exists():
         raise ThetaSimError(f"{args.out} already holds a policy; give a new folder")
+    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        raise ThetaSimError(f"{args.out} exists and is not an empty folder; give a new one")
     metas = [read_policy_json(folder) for folder in args.policies]
     base = metas[-1]
     for folder, meta in zip(args.policies, metas):
@@ -56,28 +59,40 @@ def average(args: argparse.Namespace) -> None:
                                 f"classifiers' weights cannot be averaged")
     graphs = [_load(folder / meta["files"]["classifier"]) for folder, meta in zip(args.policies, metas)]
     mean = mean_graph(graphs, args.policies)
+    # Built beside --out and moved in whole, so a failure leaves no half-written policy behind.
+    staging = args.out.with_name(f".{args.out.name}.partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        _write(staging, args, metas, mean)
+        Policy(staging)  # loads as any policy does, or says why not
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    os.replace(staging, args.out)
+    print(f"{args.out}: classifier averaged over {', '.join(map(str, args.policies))}")
 
+
+def _write(folder: Path, args: argparse.Namespace, metas: list[dict], mean) -> None:
+    """The averaged policy's files in ``folder``: the mean classifier, and the rest from the last policy."""
     import onnx
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    classifier_file = args.out / base["files"]["classifier"]
+    base, last = metas[-1], args.policies[-1]
+    classifier_file = folder / base["files"]["classifier"]
     write_atomic(classifier_file, mean.SerializeToString())
-    last = args.policies[-1]
-    shutil.copyfile(last / base["files"]["segmenter"], args.out / base["files"]["segmenter"])
+    shutil.copyfile(last / base["files"]["segmenter"], folder / base["files"]["segmenter"])
     for record in ("metrics-classifier.json", "curves-classifier.png", "metrics-segmenter.json",
                    "curves-segmenter.png"):
         if (last / record).is_file():
-            shutil.copyfile(last / record, args.out / record)
+            shutil.copyfile(last / record, folder / record)
     onnx.checker.check_model(str(classifier_file))
     meta = dict(base, name=args.name or args.out.name)
     meta.pop("card", None)  # the card's figures are the last policy's, not this one's
     classifier = {key: value for key, value in base["classifier"].items() if key != "started_from"}
-    classifier["averaged_from"] = [read_policy_json(folder)["name"] for folder in args.policies]
+    classifier["averaged_from"] = [member["name"] for member in metas]
     classifier["onnx_vs_torch_max_abs"] = _read_back_difference(classifier_file, base)
     meta["classifier"] = classifier
-    write_atomic(args.out / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
-    Policy(args.out)  # loads as any policy does, or says why not
-    print(f"{args.out}: classifier averaged over {', '.join(map(str, args.policies))}")
+    write_atomic(folder / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
 
 
 def _load(path: Path):

@@ -99,6 +99,11 @@ def test_other_networks_an_occupied_folder_and_broken_files_are_refused(script, 
 
     assert script.main([str(parent), str(parent), str(parent)]) != 0
     assert "already holds a policy" in capsys.readouterr().err
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("a user's file")
+    assert script.main([str(tmp_path / "busy"), str(parent), str(parent)]) != 0
+    assert "not an empty folder" in capsys.readouterr().err
+    assert (tmp_path / "busy" / "notes.txt").read_text() == "a user's file"
 
     broken = tmp_path / "broken"
     shutil.copytree(parent, broken)
