@@ -64,3 +64,45 @@ def test_crop_margins_refuses_a_policy_without_a_crop(tiny_policy, monkeypatch, 
     monkeypatch.setattr("sys.argv", ["crop_margins.py", str(tiny_policy.parent), "--policy", str(tiny_policy)])
     assert script.main() == 2
     assert "not hand crops" in capsys.readouterr().err
+
+
+def test_keypoint_ceiling_recovers_a_camera_and_a_point_exactly():
+    import numpy as np
+
+    script = _script("keypoint_ceiling")
+    rng = np.random.default_rng(0)
+    # a camera 0.5 m out along x looking back at the origin: focal 300 px, principal point (160, 120)
+    rotation = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # rows: image right, down, forward
+    camera = np.diag([300.0, 300.0, 1.0]) @ np.column_stack([rotation, -rotation @ [0.5, 0.0, 0.0]])
+    camera[:2] += np.outer([160.0, 120.0], camera[2])
+    points = rng.uniform(-0.1, 0.1, (21, 3))
+    homogeneous = np.column_stack([points, np.ones(21)]) @ camera.T
+    pixels = homogeneous[:, :2] / homogeneous[:, 2:]
+    fitted = script.fit_projection(points, pixels)
+    assert np.allclose(fitted / fitted[2, 3], camera / camera[2, 3], atol=1e-9)
+    assert script.reprojection_px(fitted, points, pixels).max() < 1e-6
+    # a second view from the side: the point comes back from its two pixels
+    side = np.diag([300.0, 300.0, 1.0]) @ np.column_stack([rotation @ np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0],
+                                                                                [0.0, 0.0, 1.0]]).T,
+                                                            [0.0, 0.0, 0.5]])
+    side[:2] += np.outer([160.0, 120.0], side[2])
+    seen = [np.append(points[3], 1.0) @ p.T for p in (camera, side)]
+    point = script.triangulate([camera, side], [s[:2] / s[2] for s in seen])
+    assert np.allclose(point, points[3], atol=1e-9)
+
+
+def test_keypoint_ceiling_gives_back_the_labels_without_noise_and_loses_them_with_it(tiny_data, monkeypatch,
+                                                                                    capsys):
+    script = _script("keypoint_ceiling")
+    monkeypatch.setattr("sys.argv", ["keypoint_ceiling.py", str(tiny_data), "--noise", "0", "2"])
+    assert script.main() == 0
+    table = [[c.strip() for c in line.strip("|").split("|")] for line in capsys.readouterr().out.splitlines()[3:]]
+    rows = {tuple(cells[:2]): [float(c) for c in cells[2:]] for cells in table}
+    # gestures and random poses: the labels come back, but for the pixels' 3 decimals in 48x48 views
+    assert max(rows[("exact cameras", "0")][:2]) <= 0.05
+    assert min(rows[("exact cameras", "2")][:2]) > 0.5
+    assert min(rows[("one calibration", "0")][:2]) > 0.0  # the renderer jitters each sample's cameras
+
+    monkeypatch.setattr("sys.argv", ["keypoint_ceiling.py", str(tiny_data), "--noise", "-1"])
+    assert script.main() == 2
+    assert "--noise" in capsys.readouterr().err
