@@ -1,7 +1,7 @@
 """Evaluate a policy on held-out renders and write its MODEL_CARD.md (and the metrics into policy.json).
 
 Usage: .venv/bin/python scripts/write_model_card.py POLICY_DIR --commands SCRIPT --heldout NAME=DIR [NAME=DIR ...]
-    [--notes NOTES.md]
+    [--notes NOTES.md] [--history WHERE]
 The card gives the commands that rendered the training data and trained the policy (SCRIPT, as run), how long
 training took and where it ended (from the policy folder's metrics-classifier.json and metrics-segmenter.json), and
 what the policy scored on each held-out set, computed here.
@@ -31,6 +31,8 @@ def main() -> int:
     parser.add_argument("--commands", type=Path, required=True, help="the shell script that rendered and trained")
     parser.add_argument("--notes", type=Path, help="markdown appended as the card's last sections (what the numbers "
                         "mean, what is left)")
+    parser.add_argument("--history", default="the sections below", help="where the card's reader finds how the "
+                        "versions a network was trained on from were made (default: %(default)s)")
     args = parser.parse_args()
     return exit_status(write_card, args, prog=Path(__file__).name)
 
@@ -82,8 +84,8 @@ def write_card(args: argparse.Namespace) -> None:
     started_from = {m: meta[m].get("started_from") for m in ("classifier", "segmenter")}
     went_on = {m: f", going on from the policy {policy}" if policy else "" for m, policy in started_from.items()}
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
-    lineage = "".join(f"\nIts {m} went on from the {m} of the policy {policy} as it was when this one trained\n"
-                      f"(how that one was made: the sections below)." for m, policy in started_from.items() if policy)
+    lineage = "".join(f"\nIts {m} was trained on from an earlier version of the policy {policy}'s {m}\n(how each "
+                      f"version was made: {args.history})." for m, policy in started_from.items() if policy)
     wall_time = {m: f"{train_seconds[m] / 60:.1f} min ({len(h)} epoch{'s' if len(h) > 1 else ''}{went_on[m]})"
                  for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
