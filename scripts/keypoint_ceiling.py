@@ -39,7 +39,7 @@ NOISE_PX = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0)
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("data", type=Path, help="an operator-hand render (with keypoints.csv)")
-    parser.add_argument("--max-samples", type=int)
+    parser.add_argument("--max-samples", type=int, metavar="N", help="only the first N samples")
     parser.add_argument("--noise", type=float, nargs="+", default=NOISE_PX, metavar="PX",
                         help="standard deviations of the pixel noise, per axis (default: %(default)s)")
     parser.add_argument("--hidden-factor", type=float, default=3.0, metavar="K",
