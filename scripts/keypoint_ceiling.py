@@ -70,6 +70,7 @@ def triangulate(projections: list[np.ndarray], pixels: list[np.ndarray]) -> np.n
 
 
 def reprojection_px(projection: np.ndarray, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """How far (pixels) ``projection`` puts each of ``points`` from its ``pixels``."""
     homogeneous = np.column_stack([points, np.ones(len(points))]) @ projection.T
     return np.linalg.norm(homogeneous[:, :2] / homogeneous[:, 2:] - pixels, axis=1)
 
@@ -77,46 +78,54 @@ def reprojection_px(projection: np.ndarray, points: np.ndarray, pixels: np.ndarr
 def report(args: argparse.Namespace) -> None:
     if args.max_samples is not None and args.max_samples < 1:
         raise ThetaSimError(f"--max-samples takes a whole number of at least 1, not {args.max_samples}")
-    if any(noise < 0 for noise in args.noise) or args.hidden_factor < 1:
-        raise ThetaSimError("--noise takes pixels >= 0 and --hidden-factor a factor >= 1")
+    if any(noise < 0 for noise in args.noise):
+        raise ThetaSimError(f"--noise takes standard deviations in pixels >= 0, got {args.noise}")
+    if args.hidden_factor < 1:
+        raise ThetaSimError(f"--hidden-factor takes a factor >= 1 (a hidden keypoint is found no better than a seen "
+                            f"one), got {args.hidden_factor:g}")
     records = load_labels(args.data).records[: args.max_samples]
     rig, pixels, seen = (read_keypoints_rig(args.data), read_keypoint_pixels(args.data),
                          read_keypoint_visibility(args.data))
     ids = [record.sample_id for record in records]
+    missing = [i for i in ids if i not in rig]
+    if missing:
+        raise ThetaSimError(f"{args.data}: keypoints.csv has no row for {len(missing)} samples of labels.csv "
+                            f"(the first: {missing[0]}); render the dataset again or run `theta-sim dataset check`")
     points = np.array([rig[i] for i in ids])  # samples x 21 x 3
     uv = np.array([pixels[i] for i in ids])  # samples x 3 views x 21 x 2
     visible = np.array([[[seen[i][view][k] for k in KEYPOINT_NAMES] for view in CAMERA_NAMES] for i in ids])
     labels = np.array([record.angles for record in records])
-    exact = [[fit_projection(points[s], uv[s, v]) for v in range(len(CAMERA_NAMES))] for s in range(len(ids))]
-    once = [fit_projection(points.reshape(-1, 3), uv[:, v].reshape(-1, 2)) for v in range(len(CAMERA_NAMES))]
-    residual = {name: np.concatenate([reprojection_px(p[v] if name == "exact" else once[v], points[s], uv[s, v])
-                                      for s, p in enumerate(exact) for v in range(len(CAMERA_NAMES))])
-                for name in ("exact", "once")}
+    views = range(len(CAMERA_NAMES))
+    once = [fit_projection(points.reshape(-1, 3), uv[:, v].reshape(-1, 2)) for v in views]
+    # per sample, each view's projection
+    cameras = {"exact cameras": [[fit_projection(points[s], uv[s, v]) for v in views] for s in range(len(ids))],
+               "one calibration": [once] * len(ids)}
+    residual = {name: np.median([reprojection_px(p[v], points[s], uv[s, v]) for s, p in enumerate(per_sample)
+                                 for v in views]) for name, per_sample in cameras.items()}
     kinds = sample_kinds(records)
     print(f"{args.data}: {len(ids)} samples; keypoints seen by fewer than two views: "
           f"{(visible.sum(axis=1) < 2).mean():.1%}; camera fit, median reprojection error: exact cameras "
-          f"{np.median(residual['exact']):.3f} px, one calibration {np.median(residual['once']):.2f} px")
+          f"{residual['exact cameras']:.3f} px, one calibration {residual['one calibration']:.2f} px")
     rng = np.random.default_rng(args.seed)
     print("| cameras | pixel noise (px) | gestures: MAE (deg) | random poses: MAE (deg) | MCPs | PIPs | DIPs |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for cameras in ("exact cameras", "one calibration"):
+    for name, per_sample in cameras.items():
         for noise in args.noise:
             sigma = np.where(visible, noise, noise * args.hidden_factor)[..., None]
             noisy = uv + rng.normal(size=uv.shape) * sigma
             angles = np.empty_like(labels)
-            for s in range(len(ids)):
-                projections = exact[s] if cameras == "exact cameras" else once
+            for s, projections in enumerate(per_sample):
                 triangulated = np.empty((len(KEYPOINT_NAMES), 3))
                 for k in range(len(KEYPOINT_NAMES)):
-                    views = np.flatnonzero(visible[s, :, k])
-                    views = views if len(views) >= 2 else np.arange(len(CAMERA_NAMES))
-                    triangulated[k] = triangulate([projections[v] for v in views], [noisy[s, v, k] for v in views])
+                    seeing = np.flatnonzero(visible[s, :, k])
+                    seeing = seeing if len(seeing) >= 2 else views
+                    triangulated[k] = triangulate([projections[v] for v in seeing], [noisy[s, v, k] for v in seeing])
                 angles[s] = measure_angles(triangulated)
             error = np.abs(np.clip(angles, MIN_INTERIOR_DEG, MAX_INTERIOR_DEG) - labels)
             random = error[kinds["random poses"]]
             levels = [random[:, [j for j, name in enumerate(JOINT_NAMES) if name.endswith(level)]].mean()
                       for level in LEVELS]
-            print(f"| {cameras} | {noise:g} | {error[kinds['gestures']].mean():.2f} | {random.mean():.2f} | "
+            print(f"| {name} | {noise:g} | {error[kinds['gestures']].mean():.2f} | {random.mean():.2f} | "
                   + " | ".join(f"{value:.2f}" for value in levels) + " |")
 
 
