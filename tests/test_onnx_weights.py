@@ -58,7 +58,7 @@ def test_training_from_a_policy_starts_from_its_weights(tiny_data, tiny_policy, 
     common = ["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
               "--crop-masks", str(tiny_policy), "--epochs", "1", "--batch", "8", "--init-from", str(tiny_policy),
               "--quiet"]
-    assert main(common + ["--width", "0.5"]) != 0
+    assert main(common + ["--width", "0.25"]) != 0  # narrower than the policy's: only widening carries over
     assert "--width 0.35" in capsys.readouterr().err  # it says what to give
     assert main(common + ["--width", "0.35", "--lr", "1e-12"]) == 0  # a step too small to move a weight
     state = torch.load(out / "checkpoint-classifier.pt", map_location="cpu", weights_only=False)
@@ -84,3 +84,22 @@ def test_a_segmenter_trained_on_from_a_policy_says_so_where_it_ships(tiny_data, 
     assert main(["train", "--data", str(tiny_data), "--out", str(from_scratch), "--model", "segmenter", "--size",
                  "48x48", "--epochs", "1", "--batch", "8", "--quiet"]) == 0
     assert "started_from" not in segmenter_source(from_scratch / "checkpoint-segmenter.pt").meta
+
+
+def test_training_a_wider_classifier_from_a_policy_keeps_its_filters(tiny_data, tiny_policy, tmp_path):
+    import onnx
+    from onnx import numpy_helper
+
+    from theta_sim.cli import main
+
+    out = tmp_path / "wider"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
+                 "--crop-masks", str(tiny_policy), "--epochs", "1", "--batch", "8", "--init-from",
+                 str(tiny_policy), "--width", "1.0", "--lr", "1e-12", "--quiet"]) == 0
+    state = torch.load(out / "checkpoint-classifier.pt", map_location="cpu", weights_only=False)
+    graph = onnx.load(str(tiny_policy / "classifier.onnx")).graph
+    first_conv = next(node for node in graph.node if node.op_type == "Conv")
+    shipped = {t.name: numpy_helper.to_array(t) for t in graph.initializer}[first_conv.input[1]]
+    wider = state["model"]["net.features.0.0.weight"].numpy()
+    assert wider.shape[0] > shipped.shape[0]  # more filters: the policy's first, then copies of them
+    assert np.allclose(wider[:shipped.shape[0]], shipped, atol=1e-6)

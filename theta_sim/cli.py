@@ -589,7 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--init-from", metavar="POLICY",
                           help="start from this policy's networks (a folder or shipped name, e.g. theta-crop), "
                                "read back from its ONNX files: to go on training a shipped policy, on real "
-                               "webcam data for instance; give its --width, --fusion and --segmenter")
+                               "webcam data for instance; give its --width, --fusion and --segmenter, or a larger "
+                               "--width to carry its stacked classifier into a wider one computing the same "
+                               "function (Net2WiderNet)")
     training.add_argument("--crop", type=int, metavar="N",
                           help="classifier: cut each view to an N x N square around its segmented hand (beyond the "
                                "paper, which feeds whole views; default: whole views at --size)")

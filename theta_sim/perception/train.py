@@ -20,7 +20,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -376,15 +376,25 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
     else:
         wanted, given = {"arch": config.segmenter}, {"arch": theirs.get("arch")}
         flags = f"--segmenter {given['arch']}"
-    if wanted != given:
+    # a narrower stacked classifier is carried into this wider one (Net2WiderNet, theta_sim.perception.widen)
+    widening = config.model == "classifier" and given["fusion"] == wanted["fusion"] == "stack" and \
+        given["width_mult"] is not None and given["width_mult"] < wanted["width_mult"]
+    if wanted != given and not widening:
         raise ThetaSimError(f"{folder}'s {config.model} is {given}, not {wanted}: train with {flags} to start "
-                            f"from it")
+                            f"from it (or a larger --width: a stacked classifier can be widened)")
     chosen = np.sort(np.random.default_rng(config.seed).choice(
         train_index, min(CALIBRATION_SAMPLES, len(train_index)), replace=False))
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     inputs = _classifier_batch(batch_views, batch_masks) if config.model == "classifier" else \
         _segmenter_batch(batch_views, batch_masks)[0]
-    load_onnx_weights(model, folder / meta["files"][config.model], inputs.contiguous())
+    if not widening:
+        load_onnx_weights(model, folder / meta["files"][config.model], inputs.contiguous())
+        return
+    from theta_sim.perception.widen import widen_classifier
+
+    narrow = build_model(replace(config, width_mult=given["width_mult"]))
+    load_onnx_weights(narrow, folder / meta["files"][config.model], inputs.contiguous())
+    widen_classifier(narrow, model, seed=config.seed)
 
 
 def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
