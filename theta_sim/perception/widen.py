@@ -22,7 +22,7 @@ from torch import nn
 from theta_sim.errors import ThetaSimError
 
 
-def widen_classifier(narrow: nn.Module, wide: nn.Module, seed: int = 0, noise: float = 1e-3) -> None:
+def widen_classifier(narrow: nn.Module, wide: nn.Module, seed: int = 0, noise: float = 1e-2) -> None:
     """Set ``wide`` (an AngleClassifier with ``fusion="stack"``, at least as wide as ``narrow`` in every layer) to
     compute what ``narrow`` computes, plus ``noise``. Both models are left in the mode they were in."""
     for model in (narrow, wide):
