@@ -36,10 +36,11 @@ def _run(model, views, train):
         return model(views)
 
 
-def test_the_wider_classifier_computes_what_the_narrower_did(narrow):
+@pytest.mark.parametrize("new_channels", ["copy", "fresh"])
+def test_the_wider_classifier_computes_what_the_narrower_did(narrow, new_channels):
     views = torch.rand(4, 9, 64, 64)
     wide = AngleClassifier(1.0)
-    widen_classifier(narrow, wide, noise=0)
+    widen_classifier(narrow, wide, noise=0, new_channels=new_channels)
     assert sum(p.numel() for p in wide.parameters()) > 1.3 * sum(p.numel() for p in narrow.parameters())
     for train in (False, True):  # eval mode, and train mode with each batch's own statistics
         expected = _run(narrow, views, train)
@@ -61,8 +62,22 @@ def test_the_copies_get_noise_that_moves_the_output_only_a_little(narrow):
     assert float(distances.min()) > 0
 
 
+def test_fresh_channels_are_the_wider_networks_own_and_read_with_zero_weights(narrow):
+    wide = AngleClassifier(1.0)
+    initial = wide.net.features[0][0].weight.detach().clone()
+    widen_classifier(narrow, wide, new_channels="fresh")
+    stem, original = wide.net.features[0][0].weight, narrow.net.features[0][0].weight
+    assert torch.equal(stem[:len(original)], original) and torch.equal(stem[len(original):], initial[len(original):])
+    # block 1 (no expansion) projects the stem: its old outputs read the new stem channels with zero weights
+    projection = wide.net.features[1].conv[1].weight
+    old_out = narrow.net.features[1].conv[1].weight.shape[0]
+    assert torch.count_nonzero(projection[:old_out, len(original):]) == 0
+
+
 def test_only_a_stacked_classifier_is_widened_and_only_to_more_channels(narrow):
     with pytest.raises(ThetaSimError, match="can only be widened"):
         widen_classifier(narrow, AngleClassifier(0.35))
     with pytest.raises(ThetaSimError, match="stacked"):
         widen_classifier(narrow, AngleClassifier(1.0, fusion="views"))
+    with pytest.raises(ThetaSimError, match="way to make new channels"):
+        widen_classifier(narrow, AngleClassifier(1.0), new_channels="random")

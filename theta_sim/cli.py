@@ -277,7 +277,8 @@ def cmd_train(args) -> None:
                            "angle_loss": args.angle_loss, "fusion": args.fusion,
                            "keypoint_loss": args.keypoint_loss,
                            "heatmap_loss": args.heatmap_loss,
-                           "bin_targets": args.bin_targets} if model == "classifier" else {}
+                           "bin_targets": args.bin_targets,
+                           "widen_channels": args.widen_channels} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -592,6 +593,11 @@ def build_parser() -> argparse.ArgumentParser:
                                "webcam data for instance; give its --width, --fusion and --segmenter, or a larger "
                                "--width to carry its stacked classifier into a wider one computing the same "
                                "function (Net2WiderNet)")
+    training.add_argument("--widen-channels", choices=architectures.NEW_CHANNELS, default="copy",
+                          help="--init-from with a larger --width: the wider classifier's extra channels copy the "
+                               "policy's (Net2WiderNet, with a little noise) or are its own random ones, read with "
+                               "zero weights at first; both start from the policy's function (default "
+                               "%(default)s)")
     training.add_argument("--crop", type=int, metavar="N",
                           help="classifier: cut each view to an N x N square around its segmented hand (beyond the "
                                "paper, which feeds whole views; default: whole views at --size)")

@@ -11,6 +11,9 @@ FUSIONS = ("stack", "views", "stem")  # where the three views meet: the paper's 
 SEGMENTER_MEAN = (0.485, 0.456, 0.406)
 SEGMENTER_STD = (0.229, 0.224, 0.225)
 
+# how a classifier widened from a narrower policy makes its extra channels (theta_sim.perception.widen)
+NEW_CHANNELS = ("copy", "fresh")
+
 
 def require(what: str, name: str, choices: tuple[str, ...]) -> None:
     """Raise a ThetaSimError naming the choices unless ``name`` is one of them (``what``: "segmenter", "fusion")."""

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from theta_sim.errors import ThetaSimError
 from theta_sim.files import write_atomic
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
-from theta_sim.perception.architectures import FUSIONS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
+from theta_sim.perception.architectures import FUSIONS, NEW_CHANNELS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
 from theta_sim.perception.bins import TEMPERATURE
 from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights, two_hot_loss
 from theta_sim.perception.models import AngleClassifier, Segmenter
@@ -87,6 +87,7 @@ class TrainConfig:
     # heat map in each view's crop (theta_sim.perception.heatmaps; needs keypoints.csv too)
     bin_targets: str = "hard"  # classifier: BIN_TARGETS; two-hot puts each angle between its two nearest centres
     init_from: str | None = None  # a policy folder whose network (classifier or segmenter) training starts from
+    widen_channels: str = "copy"  # classifier from a narrower policy: its extra channels (widen.NEW_CHANNELS)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -98,6 +99,7 @@ class TrainConfig:
         if self.bin_targets not in BIN_TARGETS:
             raise ThetaSimError(f"unknown bin targets {self.bin_targets!r}; choose {' or '.join(BIN_TARGETS)}")
         require("segmenter", self.segmenter, SEGMENTERS)
+        require("widen channels", self.widen_channels, NEW_CHANNELS)
         require("fusion", self.fusion, FUSIONS)
         if min(self.angle_loss, self.keypoint_loss, self.heatmap_loss) < 0:
             raise ThetaSimError(f"angle_loss, keypoint_loss and heatmap_loss must be >= 0, not {self.angle_loss}, "
@@ -394,7 +396,7 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
 
     narrow = build_model(replace(config, width_mult=given["width_mult"]))
     load_onnx_weights(narrow, folder / meta["files"][config.model], inputs.contiguous())
-    widen_classifier(narrow, model, seed=config.seed)
+    widen_classifier(narrow, model, seed=config.seed, new_channels=config.widen_channels)
 
 
 def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
