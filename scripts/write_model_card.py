@@ -84,7 +84,10 @@ def write_card(args: argparse.Namespace) -> None:
     started_from = {m: meta[m].get("started_from") for m in ("classifier", "segmenter")}
     went_on = {m: f", going on from the policy {policy}" if policy else "" for m, policy in started_from.items()}
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
-    lineage = "".join(f"\nIts {m} was trained on from an earlier version of the policy {policy}'s {m}\n(how each "
+    # a policy trained on from another (a candidate's folder, say) names it as the commands below do
+    source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
+              f"the {m} of the policy {policy} (made by the commands below)" for m, policy in started_from.items()}
+    lineage = "".join(f"\nIts {m} was trained on from {source[m]}\n(how each "
                       f"version was made: {args.history})." for m, policy in started_from.items() if policy)
     wall_time = {m: f"{train_seconds[m] / 60:.1f} min ({len(h)} epoch{'s' if len(h) > 1 else ''}{went_on[m]})"
                  for m, h in history.items()}
