@@ -593,11 +593,11 @@ def build_parser() -> argparse.ArgumentParser:
                                "webcam data for instance; give its --width, --fusion and --segmenter, or a larger "
                                "--width to carry its stacked classifier into a wider one computing the same "
                                "function (Net2WiderNet)")
-    training.add_argument("--widen-channels", choices=architectures.NEW_CHANNELS, default="copy",
-                          help="--init-from with a larger --width: the wider classifier's extra channels copy the "
-                               "policy's (Net2WiderNet, with a little noise) or are its own random ones, read with "
-                               "zero weights at first; both start from the policy's function (default "
-                               "%(default)s)")
+    training.add_argument("--widen-channels", choices=architectures.NEW_CHANNELS, default="fresh",
+                          help="--init-from with a larger --width: the wider classifier's extra channels are its own "
+                               "random ones, read with zero weights at first, or copies of the policy's "
+                               "(Net2WiderNet, with a little noise; copies stayed tied under Adam here); both start "
+                               "from the policy's function (default %(default)s)")
     training.add_argument("--crop", type=int, metavar="N",
                           help="classifier: cut each view to an N x N square around its segmented hand (beyond the "
                                "paper, which feeds whole views; default: whole views at --size)")

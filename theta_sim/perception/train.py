@@ -87,7 +87,7 @@ class TrainConfig:
     # heat map in each view's crop (theta_sim.perception.heatmaps; needs keypoints.csv too)
     bin_targets: str = "hard"  # classifier: BIN_TARGETS; two-hot puts each angle between its two nearest centres
     init_from: str | None = None  # a policy folder whose network (classifier or segmenter) training starts from
-    widen_channels: str = "copy"  # classifier from a narrower policy: its extra channels (widen.NEW_CHANNELS)
+    widen_channels: str = "fresh"  # classifier from a narrower policy: its extra channels (widen.NEW_CHANNELS)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
