@@ -45,7 +45,7 @@ def widen_classifier(narrow: nn.Module, wide: nn.Module, seed: int = 0, noise: f
     with torch.no_grad():
         # the first convolution reads the 9 input channels as they are
         channels = _Mapping.identity(source[0][0].in_channels, fresh)
-        for index, (old, new) in enumerate(zip(source, target)):
+        for old, new in zip(source, target):
             if hasattr(old, "use_res_connect"):
                 channels = _widen_block(old, new, channels, generator, noise)
             else:  # the stem (block 0) and the last 1x1 convolution: convolution, batch norm, ReLU6
