@@ -56,7 +56,7 @@ def test_the_copies_get_noise_that_moves_the_output_only_a_little(narrow):
     assert 0 < difference < 0.05 * float(expected.abs().max())
     # the stem's first filters are the narrower network's (16), the rest copies with noise: none identical to
     # another
-    stem, original = wide.net.features[0][0].weight.flatten(1), narrow.net.features[0][0].weight.flatten(1)
+    stem, original = (model.net.features[0][0].weight.detach().flatten(1) for model in (wide, narrow))
     assert len(stem) > len(original) and torch.equal(stem[:len(original)], original)
     distances = torch.cdist(stem, stem) + torch.eye(len(stem)) * 1e9
     assert float(distances.min()) > 0
