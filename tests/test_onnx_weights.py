@@ -101,5 +101,5 @@ def test_training_a_wider_classifier_from_a_policy_keeps_its_filters(tiny_data, 
     first_conv = next(node for node in graph.node if node.op_type == "Conv")
     shipped = {t.name: numpy_helper.to_array(t) for t in graph.initializer}[first_conv.input[1]]
     wider = state["model"]["net.features.0.0.weight"].numpy()
-    assert wider.shape[0] > shipped.shape[0]  # more filters: the policy's first, then copies of them
+    assert wider.shape[0] > shipped.shape[0]  # more filters: the policy's first, then the new ones
     assert np.allclose(wider[:shipped.shape[0]], shipped, atol=1e-6)

@@ -50,7 +50,7 @@ def test_the_wider_classifier_computes_what_the_narrower_did(narrow, new_channel
 def test_the_copies_get_noise_that_moves_the_output_only_a_little(narrow):
     views = torch.rand(4, 9, 64, 64)
     wide = AngleClassifier(1.0)
-    widen_classifier(narrow, wide, seed=1, noise=1e-2)
+    widen_classifier(narrow, wide, seed=1, noise=1e-2, new_channels="copy")
     expected, got = _run(narrow, views, False), _run(wide, views, False)
     difference = float((got - expected).abs().max())
     assert 0 < difference < 0.05 * float(expected.abs().max())

@@ -375,15 +375,16 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
         wanted = {"width_mult": config.width_mult, "fusion": config.fusion}
         given = {"width_mult": theirs.get("width_mult"), "fusion": theirs.get("fusion", "stack")}
         flags = f"--width {given['width_mult']} --fusion {given['fusion']}"
+        also = " (or, for a stacked one, with a larger --width: it is widened)"
     else:
         wanted, given = {"arch": config.segmenter}, {"arch": theirs.get("arch")}
-        flags = f"--segmenter {given['arch']}"
-    # a narrower stacked classifier is carried into this wider one (Net2WiderNet, theta_sim.perception.widen)
+        flags, also = f"--segmenter {given['arch']}", ""
+    # a narrower stacked classifier is carried into this wider one (theta_sim.perception.widen)
     widening = config.model == "classifier" and given["fusion"] == wanted["fusion"] == "stack" and \
         given["width_mult"] is not None and given["width_mult"] < wanted["width_mult"]
     if wanted != given and not widening:
         raise ThetaSimError(f"{folder}'s {config.model} is {given}, not {wanted}: train with {flags} to start "
-                            f"from it (or a larger --width: a stacked classifier can be widened)")
+                            f"from it{also}")
     chosen = np.sort(np.random.default_rng(config.seed).choice(
         train_index, min(CALIBRATION_SAMPLES, len(train_index)), replace=False))
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)

@@ -13,7 +13,7 @@ In train mode the copies' batch statistics are the same as the original's, so th
 Copies would get identical gradients and never part, so the new filters get a little noise (``noise`` times the
 layer's weight spread), which changes the function by about that much (Net2Net's noise, its Sec. 2.2). With Adam
 that was not enough here: after an epoch the copies of theta-crop's classifier were still within about 1 % of their
-originals. So there is a second way, ``new_channels="fresh"``: the extra channels keep the wider network's own
+originals. So there is a second way, ``new_channels="fresh"`` (the default): the extra channels keep the wider network's own
 random initialisation, and every layer reads them with zero weights to begin with, which preserves the function as
 exactly and leaves nothing tied (the zero weights get gradients at once, from the fresh channels' activations).
 """
@@ -28,10 +28,11 @@ from theta_sim.perception.architectures import NEW_CHANNELS, require
 
 
 def widen_classifier(narrow: nn.Module, wide: nn.Module, seed: int = 0, noise: float = 1e-2,
-                     new_channels: str = "copy") -> None:
+                     new_channels: str = "fresh") -> None:
     """Set ``wide`` (an AngleClassifier with ``fusion="stack"``, at least as wide as ``narrow`` in every layer) to
-    compute what ``narrow`` computes: its extra channels copies of ``narrow``'s plus ``noise`` (``"copy"``), or its
-    own random ones read with zero weights (``"fresh"``, ``wide`` as built). Both models are left in the mode they
+    compute what ``narrow`` computes: its extra channels its own random ones read with zero weights
+    (``"fresh"``, ``wide`` as built), or copies of ``narrow``'s plus ``noise`` (``"copy"``; ``seed`` picks the
+    channels copied and the noise). Both models are left in the mode they
     were in."""
     require("way to make new channels", new_channels, NEW_CHANNELS)
     for model in (narrow, wide):
