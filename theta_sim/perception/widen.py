@@ -13,9 +13,10 @@ In train mode the copies' batch statistics are the same as the original's, so th
 Copies would get identical gradients and never part, so the new filters get a little noise (``noise`` times the
 layer's weight spread), which changes the function by about that much (Net2Net's noise, its Sec. 2.2). With Adam
 that was not enough here: after an epoch the copies of theta-crop's classifier were still within about 1 % of their
-originals. So there is a second way, ``new_channels="fresh"`` (the default): the extra channels keep the wider network's own
-random initialisation, and every layer reads them with zero weights to begin with, which preserves the function as
-exactly and leaves nothing tied (the zero weights get gradients at once, from the fresh channels' activations).
+originals. So there is a second way, ``new_channels="fresh"`` (the default): the extra channels keep the wider
+network's own random initialisation, and every layer reads them with zero weights to begin with, which preserves the
+function as exactly and leaves nothing tied (the zero weights get gradients at once, from the fresh channels'
+activations).
 """
 
 from __future__ import annotations
