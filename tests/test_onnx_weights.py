@@ -86,7 +86,7 @@ def test_a_segmenter_trained_on_from_a_policy_says_so_where_it_ships(tiny_data, 
     assert "started_from" not in segmenter_source(from_scratch / "checkpoint-segmenter.pt").meta
 
 
-def test_training_a_wider_classifier_from_a_policy_keeps_its_filters(tiny_data, tiny_policy, tmp_path):
+def test_training_a_wider_classifier_from_a_policy_keeps_its_filters(tiny_data, tiny_policy, tmp_path, capsys):
     import onnx
     from onnx import numpy_helper
 
@@ -96,6 +96,9 @@ def test_training_a_wider_classifier_from_a_policy_keeps_its_filters(tiny_data, 
     assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
                  "--crop-masks", str(tiny_policy), "--epochs", "1", "--batch", "8", "--init-from",
                  str(tiny_policy), "--width", "1.0", "--lr", "1e-12", "--quiet"]) == 0
+    log = capsys.readouterr().out  # the run says what it started from, and each epoch's figures
+    assert f"starting from the classifier of the policy {tiny_policy.name}, MobileNetV2 x0.35 widened to x1.0" in log
+    assert "classifier epoch 1/1: train_loss " in log
     state = torch.load(out / "checkpoint-classifier.pt", map_location="cpu", weights_only=False)
     graph = onnx.load(str(tiny_policy / "classifier.onnx")).graph
     first_conv = next(node for node in graph.node if node.op_type == "Conv")

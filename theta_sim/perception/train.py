@@ -362,9 +362,9 @@ def _build(config: TrainConfig) -> nn.Module:
 CALIBRATION_SAMPLES = 64  # training samples whose activations set the batch norms of a policy's network
 
 
-def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, train_index: np.ndarray) -> None:
+def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, train_index: np.ndarray) -> str:
     """Load the ONNX network of the policy ``config.init_from`` names into ``model`` (onnx_weights), after checking
-    that the policy's architecture is the one ``config`` builds."""
+    that the policy's architecture is the one ``config`` builds; returns what it started from, in words."""
     from theta_sim.perception.onnx_weights import load_onnx_weights
     from theta_sim.perception.policy import read_policy_json
 
@@ -390,14 +390,17 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     inputs = _classifier_batch(batch_views, batch_masks) if config.model == "classifier" else \
         _segmenter_batch(batch_views, batch_masks)[0]
+    source = f"the {config.model} of the policy {folder.name}"
     if not widening:
         load_onnx_weights(model, folder / meta["files"][config.model], inputs.contiguous())
-        return
+        return source
     from theta_sim.perception.widen import widen_classifier
 
     narrow = build_model(replace(config, width_mult=given["width_mult"]))
     load_onnx_weights(narrow, folder / meta["files"][config.model], inputs.contiguous())
     widen_classifier(narrow, model, seed=config.seed, new_channels=config.widen_channels)
+    return (f"{source}, MobileNetV2 x{given['width_mult']} widened to x{config.width_mult} "
+            f"(extra channels: {config.widen_channels})")
 
 
 def _segmenter_batch(views: torch.Tensor, masks: torch.Tensor):
@@ -473,7 +476,9 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
     model = _build(config)
     resuming = resume and checkpoint_path.is_file()
     if config.init_from and not resuming:  # a resumed run's weights come from its checkpoint
-        _start_from_policy(model, config, views, masks, train_index)
+        source = _start_from_policy(model, config, views, masks, train_index)
+        if rank == 0:
+            print(f"{config.model}: starting from {source}", flush=True)
     model = model.to(memory_format=MEMORY_FORMAT)
     if world > 1:
         model = nn.parallel.DistributedDataParallel(model)
@@ -524,6 +529,9 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
         history.epochs.append(metrics)
         if rank == 0:
             _save(out, checkpoint_path, model, optimiser, config, history, epoch + 1)
+            # one line per epoch, so a long run's log shows its curve as it goes (all of it: metrics-*.json)
+            shown = ", ".join(f"{key} {value:.4g}" for key, value in metrics.items() if key != "epoch")
+            print(f"{config.model} epoch {epoch + 1}/{config.epochs}: {shown}", flush=True)
     if world > 1:
         _check_replicas(_unwrap(model))
         torch.distributed.barrier()
