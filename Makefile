@@ -25,7 +25,7 @@ bench: $(STAMP) system-deps
 	$(BIN)/python benchmarks/train_speed.py
 	$(BIN)/python benchmarks/loop_speed.py
 
-# Regenerate assets/dexhand/*.xml from theta_sim/twin/dimensions.py.
+# Regenerate both hands' MJCF (assets/dexhand, assets/operator_hand) from their dimension tables.
 model: $(STAMP)
 	$(BIN)/theta-sim build-model
 

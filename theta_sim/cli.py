@@ -391,7 +391,10 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--backend", default="sim",
                         help=f"actuator backend: {', '.join(backend_names())} (default %(default)s)")
-    parser.add_argument("--device-id", help="calibration entry to use (default: the backend's own)")
+    parser.add_argument("--device-id",
+                        help="calibration entry to use (default: sim, the twin's nominal servo ranges, which the "
+                             "shipped firmware carries too; a real hand needs an entry of its own, README "
+                             "\"Switching to the real hand\")")
     parser.add_argument("--port", help="serial backend: device path or pyserial URL (`theta-sim ports` lists them)")
     parser.add_argument("--baud", type=int, help="serial backend: baud rate (default 115200)")
     parser.add_argument("--protocol", choices=("theta", "dexhand-v1"),
@@ -437,7 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="theta-sim",
-        description="THETA's DexHand as a MuJoCo digital twin: pose it, render it, export it. Angles are interior "
+        description="THETA's DexHand as a MuJoCo digital twin: pose it, render datasets of the operator's hand, train "
+                    "and evaluate perception, run the teleoperation loop, and drive the real hand over serial. "
+                    "Angles are interior "
                     "degrees (180 = straight, 90 = right angle) in the order " + ", ".join(JOINT_NAMES) + ".")
     parser.add_argument("--version", action="version", version=f"theta-sim {theta_sim.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -456,19 +461,23 @@ def build_parser() -> argparse.ArgumentParser:
     pose.add_argument("--side", choices=("right", "left"), default="right",
                       help="--hand operator: which hand (default %(default)s)")
     pose.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S, metavar="SECONDS",
-                      help="simulated seconds to let the twin settle (default %(default)s)")
+                      help="seconds to let the DexHand settle on its own clock: simulated for the twin, wall "
+                           "clock for a serial hand; --hand operator is posed kinematically and needs none "
+                           "(default %(default)s)")
     pose.add_argument("--png", type=Path, metavar="FILE", help="write the three camera views side by side")
     pose.add_argument("--json", action="store_true",
                       help="print one JSON object. DexHand: joints, command, sent (after the joint-limit clamp), "
-                           "reached (null where the protocol cannot report it), servos (horn degrees by servo), "
-                           "clamped_joints, clamped_servos, settled_s. Operator: joints, command, sent, measured "
+                           "retargeted (what the pinch retarget drove, null when it did not), reached (null where the "
+                           "protocol cannot report it), servos (horn degrees by servo), clamped_joints, "
+                           "clamped_servos, settled_s, touching, tip_gap_m. Operator: joints, command, sent, measured "
                            "(the labels from its keypoints), clamped_joints, extras_deg, keypoints_rig_m, tip_gap_m")
     add_backend_options(pose)
     pose.add_argument("--gestures-csv", type=Path, metavar="CSV", help="gesture table (default: shipped 40)")
     pose.set_defaults(run=cmd_pose)
 
     sheet = sub.add_parser("gestures", help="render a contact sheet of every gesture",
-                           description="Pose every gesture of a table on the twin and write a contact sheet PNG.")
+                           description="Pose the gestures of a table (all, or --select) on the DexHand twin or the "
+                                       "operator's hand and write a contact sheet PNG.")
     sheet.add_argument("--png", type=Path, required=True, metavar="FILE", help="output PNG")
     sheet.add_argument("--gestures-csv", type=Path, metavar="CSV", help="gesture table (default: shipped 40)")
     sheet.add_argument("--hand", choices=("dexhand", "operator"), default="dexhand",
@@ -504,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "random poses. With both: the table's gestures and the random poses")
     render.add_argument("--hand", choices=("operator", "dexhand"), default="operator",
                         help="what the cameras see: the operator's hand or the DexHand twin (default %(default)s)")
-    render.add_argument("--random", type=int, metavar="N", help="also N random poses (operator: over [90, 180] "
+    render.add_argument("--random", type=int, metavar="N", help="N random poses (with --gestures: besides its gestures; operator: over [90, 180] "
                         "per joint and from a human-like prior; dexhand: over what it can reach)")
     render.add_argument("--independent-ratio", type=float, metavar="R",
                         help="--hand operator: share of random poses drawn joint by joint, the rest from the "
