@@ -458,3 +458,13 @@ def test_every_subcommand_and_every_option_explains_itself():
             if not action.help or action.help == argparse.SUPPRESS:
                 unexplained.append(f"{' '.join(path) or 'theta-sim'} {'/'.join(action.option_strings) or action.dest}")
     assert (undescribed, unexplained) == ([], [])
+
+
+@pytest.mark.parametrize("command", [["render", "--out", "x"], ["gestures", "--png", "x.png"],
+                                     ["capture", "--cameras", "0,1,2", "--out", "x"]])
+def test_a_gesture_table_is_named_the_same_way_in_every_command_that_reads_one(command):
+    from theta_sim.cli import build_parser
+
+    parser = build_parser()
+    read = [vars(parser.parse_args(command + [spelling, "table.csv"])) for spelling in ("--gestures", "--gestures-csv")]
+    assert read[0] == read[1] and Path("table.csv") in read[0].values()

@@ -479,7 +479,8 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Pose the gestures of a table (all, or --select) on the DexHand twin or the "
                                        "operator's hand and write a contact sheet PNG.")
     sheet.add_argument("--png", type=Path, required=True, metavar="FILE", help="output PNG")
-    sheet.add_argument("--gestures-csv", type=Path, metavar="CSV", help="gesture table (default: shipped 40)")
+    sheet.add_argument("--gestures-csv", "--gestures", dest="gestures_csv", type=Path, metavar="CSV",
+                       help="gesture table (default: shipped 40)")
     sheet.add_argument("--hand", choices=("dexhand", "operator"), default="dexhand",
                        help="the DexHand twin, or the operator's human hand (default %(default)s)")
     sheet.add_argument("--select", metavar="NAMES", help="only these gestures, comma-separated names or ids, in "
@@ -507,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "`theta-sim dataset merge`).")
     render.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (new, or the same "
                         "job to resume)")
-    render.add_argument("--gestures", type=Path, metavar="CSV",
+    render.add_argument("--gestures", "--gestures-csv", dest="gestures", type=Path, metavar="CSV",
                         help="gesture table to sample (the paper's layout), --per-gesture jittered samples of each. "
                              "Without --gestures and --random: the shipped 40 gestures. With --random alone: only "
                              "random poses. With both: the table's gestures and the random poses")

@@ -158,7 +158,8 @@ def add_capture_parser(sub) -> None:
                     "synthetic roots.")
     capture.add_argument("--cameras", required=True, metavar="A,B,C",
                          help="three camera indices or device paths, in camera order (front, left, right)")
-    capture.add_argument("--gestures", type=Path, metavar="CSV", help="gesture table (default: the shipped 40)")
+    capture.add_argument("--gestures", "--gestures-csv", dest="gestures", type=Path, metavar="CSV",
+                         help="gesture table (default: the shipped 40)")
     capture.add_argument("--frames-per-gesture", type=int, default=10, metavar="N",
                          help="triplets per gesture (default %(default)s)")
     capture.add_argument("--out", type=Path, required=True, metavar="DIR", help="dataset folder (new, or to resume)")
