@@ -514,8 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "random poses. With both: the table's gestures and the random poses")
     render.add_argument("--hand", choices=("operator", "dexhand"), default="operator",
                         help="what the cameras see: the operator's hand or the DexHand twin (default %(default)s)")
-    render.add_argument("--random", type=int, metavar="N", help="N random poses (with --gestures: besides its gestures; operator: over [90, 180] "
-                        "per joint and from a human-like prior; dexhand: over what it can reach)")
+    render.add_argument("--random", type=int, metavar="N",
+                        help="N random poses (with --gestures: besides its gestures; operator: over [90, 180] per "
+                             "joint and from a human-like prior; dexhand: over what it can reach)")
     render.add_argument("--independent-ratio", type=float, metavar="R",
                         help="--hand operator: share of random poses drawn joint by joint, the rest from the "
                              "human-like prior (default 0.5)")
