@@ -52,12 +52,23 @@ def main() -> None:
         predict(source.read().views)  # warm-up: first calls allocate
         summary = run_teleop(source, predict, hand, max_frames=args.frames)
         render_ms = statistics.median(source.render_s) * 1000
+        # The loop's order without the loop: each prediction right after the source's render, which shares the
+        # two cores (and their caches) with perception; the baseline below has no render between predictions.
+        after_render = []
+        for _ in range(len(kept)):
+            frame = source.read()
+            if frame is None:
+                break
+            start = time.perf_counter()
+            policy.predict(frame.views)
+            after_render.append(time.perf_counter() - start)
     baseline = []
     for views in kept:
         start = time.perf_counter()
         policy.predict(views)
         baseline.append(time.perf_counter() - start)
     baseline_hz = 1 / statistics.median(baseline)
+    after_render_hz = 1 / statistics.median(after_render)
     per_frame = {stage: summary.median_ms(stage) for stage in STAGES}
     loop_ms = sum(per_frame[stage] for stage in STAGES if stage != "capture")
     loop_hz = 1000 / loop_ms
@@ -88,7 +99,8 @@ out of the loop's figures below.
 - Loop rate without the render: **{loop_hz:.1f} Hz** from the medians ({measured_hz:.1f} Hz from the wall clock,
   physics settles included); target at least 30 Hz: {verdict_rate}.
 - Baseline, `Policy.predict` alone on the same frames: {baseline_hz:.1f} Hz; the loop runs at
-  {loop_hz / baseline_hz:.2f} x that.
+  {loop_hz / baseline_hz:.2f} x that. `Policy.predict` alone again, each call right after the source's render of a
+  frame (as in the loop, without smoothing or send): {after_render_hz:.1f} Hz.
 - Prediction error against the performed angles over the tour: MAE {summary.mae_deg:.2f} deg.
 - "send" includes the pinch retargeting, which fits only near a touching gesture (the tour's last, the OK sign):
   {fitted_line}, the slowest send took {max(summary.stage_s["send"]) * 1000:.1f} ms.
