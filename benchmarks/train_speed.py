@@ -2,8 +2,8 @@
 and Adam's update, as theta_sim.perception.train runs them) with the model and batch laid out channels-first (NCHW,
 PyTorch's default) and channels-last (NHWC, what training uses), on 2 CPU threads.
 
-The steps are the shipped policy's (policies/theta-crop/MODEL_CARD.md): the classifier on batches of 32 96x96 hand
-crops, MobileNetV2 x0.75, with the expected-angle loss, augmentation and keypoint heat maps; the segmenter
+The steps are the shipped policy's latest (policies/theta-crop/MODEL_CARD.md): the classifier on batches of 32
+128x128 hand crops, MobileNetV2 x1.4, with two-hot targets, the expected-angle loss and augmentation; the segmenter
 (LR-ASPP, MobileNetV3-Large) on batches of 16 samples, 48 views at 192x144. The inputs are random: a convolution
 costs the same whatever the pixels. Each round times every layout once, in turn, starting with a different one
 each round; the speed-up is the median of the per-round ratios, as this host's speed drifts within a run.
@@ -33,9 +33,9 @@ from theta_sim.perception.losses import inverse_frequency_weights  # noqa: E402
 LAYOUTS = {"channels-first (NCHW)": torch.contiguous_format, "channels-last (NHWC)": torch.channels_last}
 # the shipped recipes (MODEL_CARD.md's commands) and their training samples per epoch (nine in ten of the roots)
 RECIPES = {
-    "classifier": (train.TrainConfig(model="classifier", batch=32, width_mult=0.75, crop_size=96, angle_loss=1.0,
-                                      augment=True, heatmap_loss=1.0, schedule="cosine", bin_targets="two-hot"),
-                   45_000),
+    "classifier": (train.TrainConfig(model="classifier", batch=32, width_mult=1.4, crop_size=128, angle_loss=1.0,
+                                      augment=True, schedule="cosine", bin_targets="two-hot"),
+                   36_000),
     "segmenter": (train.TrainConfig(model="segmenter", size=(192, 144), batch=16, schedule="cosine"), 18_000),
 }
 
