@@ -30,10 +30,10 @@ def test_physics_benchmark_writes_its_section(tmp_path):
 def test_loop_benchmark_writes_its_section(tmp_path):
     text = run_benchmark("loop_speed.py", ["--frames", "5"], tmp_path, 300)
     assert "<!-- loop:start -->" in text and "Glass to command" in text
-    assert "| perception |" in text and "Baseline" in text
+    assert "| perception |" in text and "Baseline" in text and "right after the source's render" in text
 
 
 def test_training_benchmark_times_both_layouts_and_writes_its_section(tmp_path):
     text = run_benchmark("train_speed.py", ["--rounds", "1"], tmp_path, 300)
     assert "<!-- training:start -->" in text
-    assert "| classifier | 32 samples, 96x96 crops |" in text and "| segmenter | 16 samples, 48 views" in text
+    assert "| classifier | 32 samples, 128x128 crops |" in text and "| segmenter | 16 samples, 48 views" in text
