@@ -32,6 +32,13 @@ from theta_sim.perception.policy import DEFAULT_POLICY, Policy  # noqa: E402
 THREADS = 2
 
 
+def predict_seconds(policy: Policy, views) -> float:
+    """Wall-clock seconds of one ``policy.predict`` on ``views``."""
+    start = time.perf_counter()
+    policy.predict(views)
+    return time.perf_counter() - start
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=120, help="frames of the tour to run (default %(default)s)")
@@ -55,20 +62,12 @@ def main() -> None:
         # The loop's order without the loop: each prediction right after the source's render, which shares the
         # two cores (and their caches) with perception; the baseline below has no render between predictions.
         after_render = []
-        for _ in range(len(kept)):
-            frame = source.read()
-            if frame is None:
-                break
-            start = time.perf_counter()
-            policy.predict(frame.views)
-            after_render.append(time.perf_counter() - start)
-    baseline = []
-    for views in kept:
-        start = time.perf_counter()
-        policy.predict(views)
-        baseline.append(time.perf_counter() - start)
-    baseline_hz = 1 / statistics.median(baseline)
-    after_render_hz = 1 / statistics.median(after_render)
+        while len(after_render) < len(kept) and (frame := source.read()) is not None:
+            after_render.append(predict_seconds(policy, frame.views))
+    baseline_hz = 1 / statistics.median(predict_seconds(policy, views) for views in kept)
+    # a --frames that runs the tour to its end leaves no frame to render afterwards
+    after_render_line = (f"{1 / statistics.median(after_render):.1f} Hz" if after_render else
+                         "not measured (the tour ended with the loop)")
     per_frame = {stage: summary.median_ms(stage) for stage in STAGES}
     loop_ms = sum(per_frame[stage] for stage in STAGES if stage != "capture")
     loop_hz = 1000 / loop_ms
@@ -100,7 +99,7 @@ out of the loop's figures below.
   physics settles included); target at least 30 Hz: {verdict_rate}.
 - Baseline, `Policy.predict` alone on the same frames: {baseline_hz:.1f} Hz; the loop runs at
   {loop_hz / baseline_hz:.2f} x that. `Policy.predict` alone again, each call right after the source's render of a
-  frame (as in the loop, without smoothing or send): {after_render_hz:.1f} Hz.
+  frame (as in the loop, without smoothing or send): {after_render_line}.
 - Prediction error against the performed angles over the tour: MAE {summary.mae_deg:.2f} deg.
 - "send" includes the pinch retargeting, which fits only near a touching gesture (the tour's last, the OK sign):
   {fitted_line}, the slowest send took {max(summary.stage_s["send"]) * 1000:.1f} ms.
