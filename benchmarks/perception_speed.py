@@ -3,7 +3,8 @@ pipeline from three images to 15 angles, for the shipped configuration and the p
 
 Stages: segmentation (three views, one batch of 3), HSV filter (three views), the hand crop where the policy has one
 (three 640x480 views cut around a hand-sized mask), classifier (one 9-channel stack). A third row times the other
-light segmenter (LR-ASPP on MobileNetV3-Large or -Small) under the shipped classifier. The
+light segmenter (LR-ASPP on MobileNetV3-Large or -Small) under the shipped classifier. A shipped classifier that is
+an ensemble (theta_sim.perception.ensemble) is timed as the mean of that many MobileNetV2s, in torch as in ONNX. The
 end-to-end rate is the shipped policy's ``Policy.predict`` (onnxruntime), what the real-time loop runs. Models of the
 paper-faithful configuration (224x224, MobileNetV2 width 1.0, DeepLabV3-ResNet50) are untrained here: latency does
 not depend on the weights. Run: ``.venv/bin/python benchmarks/perception_speed.py``; writes its section of
@@ -44,13 +45,26 @@ def median_ms(call, repeats: int) -> float:
     return statistics.median(times)
 
 
-def stage_latencies(size: tuple[int, int], classifier_size: tuple[int, int], width_mult: float, segmenter: str,
-                    crop: dict | None, repeats: int) -> dict:
+class MeanOfLogits(torch.nn.Module):
+    """Several classifiers' mean bin logits: what an ensemble policy's one ONNX graph computes."""
+
+    def __init__(self, members: list[torch.nn.Module]):
+        super().__init__()
+        self.members = torch.nn.ModuleList(members)
+
+    def forward(self, views: torch.Tensor) -> torch.Tensor:
+        return torch.stack([member(views) for member in self.members]).mean(dim=0)
+
+
+def stage_latencies(size: tuple[int, int], classifier_size: tuple[int, int], width_mult: float, members: int,
+                    segmenter: str, crop: dict | None, repeats: int) -> dict:
     import onnxruntime as ort
 
     torch.set_num_threads(THREADS)
     w, h = size
-    classifier, seg = AngleClassifier(width_mult).eval(), Segmenter(segmenter).eval()
+    classifier = AngleClassifier(width_mult) if members == 1 else \
+        MeanOfLogits([AngleClassifier(width_mult) for _ in range(members)])
+    classifier, seg = classifier.eval(), Segmenter(segmenter).eval()
     views, images = torch.rand(1, 9, classifier_size[1], classifier_size[0]), torch.rand(3, 3, h, w)
     options = ort.SessionOptions()
     options.intra_op_num_threads, options.inter_op_num_threads = THREADS, 1
@@ -110,22 +124,24 @@ def main() -> None:
     args = parser.parse_args()
     meta = Policy(DEFAULT_POLICY).meta
     size, crop = tuple(meta["image_size"]), meta.get("crop")
-    shipped = (size, (crop["size"],) * 2 if crop else size, meta["classifier"]["width_mult"],
+    members = len(meta["classifier"].get("ensemble", {}).get("members", [None]))
+    shipped = (size, (crop["size"],) * 2 if crop else size, meta["classifier"]["width_mult"], members,
                meta["segmenter"]["arch"], crop)
     configurations = {"shipped": shipped}
     for other in ("lraspp", "lraspp-small"):  # the other light segmenter under the shipped classifier, to compare
-        if other != shipped[3]:
-            configurations[f"shipped classifier, {other} segmenter"] = (*shipped[:3], other, crop)
-    configurations["paper-faithful"] = ((224, 224), (224, 224), 1.0, "deeplabv3", None)
+        if other != shipped[4]:
+            configurations[f"shipped classifier, {other} segmenter"] = (*shipped[:4], other, crop)
+    configurations["paper-faithful"] = ((224, 224), (224, 224), 1.0, 1, "deeplabv3", None)
     rows, speedups = [], {}
-    for label, (size, classifier_size, width, segmenter, crop) in configurations.items():
-        t = stage_latencies(size, classifier_size, width, segmenter, crop, args.repeats)
+    for label, (size, classifier_size, width, members, segmenter, crop) in configurations.items():
+        t = stage_latencies(size, classifier_size, width, members, segmenter, crop, args.repeats)
         torch_total = t["segmenter_torch"] + t["hsv"] + t["crop"] + t["classifier_torch"]
         onnx_total = t["segmenter_onnx"] + t["hsv"] + t["crop"] + t["classifier_onnx"]
         models_torch, models_onnx = t["segmenter_torch"] + t["classifier_torch"], t["segmenter_onnx"] + t["classifier_onnx"]
         speedups[label] = (torch_total / onnx_total, models_torch / models_onnx)
         cut = f", hand crop {classifier_size[0]}x{classifier_size[1]}" if crop else ""
-        rows.append(f"| {label}: {size[0]}x{size[1]}{cut}, MobileNetV2 x{width:g}, {segmenter} | "
+        classifier_words = f"MobileNetV2 x{width:g}" if members == 1 else f"mean of {members} MobileNetV2 x{width:g}"
+        rows.append(f"| {label}: {size[0]}x{size[1]}{cut}, {classifier_words}, {segmenter} | "
                     f"{t['segmenter_torch']:.1f} | {t['segmenter_onnx']:.1f} | {t['hsv']:.2f} | {t['crop']:.2f} | "
                     f"{t['classifier_torch']:.1f} | {t['classifier_onnx']:.1f} | {1000 / torch_total:.1f} | "
                     f"{1000 / onnx_total:.1f} | {torch_total / onnx_total:.1f} | {models_torch / models_onnx:.1f} |")

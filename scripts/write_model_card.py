@@ -83,12 +83,33 @@ def write_card(args: argparse.Namespace) -> None:
     # train --init-from: these epochs came on top of the starting policy's own
     started_from = {m: meta[m].get("started_from") for m in ("classifier", "segmenter")}
     went_on = {m: f", going on from the policy {policy}" if policy else "" for m, policy in started_from.items()}
+    classifier_words = f"MobileNetV2 x{meta['classifier']['width_mult']}"
+    export_words = f"classifier\n  {meta['classifier'].get('onnx_vs_torch_max_abs', 0):.2g}"
+    ensemble = meta["classifier"].get("ensemble")
+    if ensemble:  # theta-sim ensemble: the curves and metrics copied in are its first member's
+        members = ensemble["members"]
+        named = [m["name"] if m["name"] != meta["name"] else f"an earlier version of {meta['name']}"
+                 for m in members]
+        classifier_words = (f"the mean of {len(members)} MobileNetV2 x{meta['classifier']['width_mult']}\n"
+                            f"  classifiers' bin logits ({'; '.join(named)})")
+        export_words = ("classifiers\n  " + ", ".join(f"{n} {m.get('onnx_vs_torch_max_abs', 0):.2g}"
+                                                    for n, m in zip(named, members))
+                        + f"\n  (their mean, one graph, against the members run alone: "
+                          f"{ensemble['vs_members_max_abs']:.2g})")
+        first = members[0]
+        went_on["classifier"] = f", the member {first['name']}" + (
+            f" going on from the policy {first['started_from']}" if first.get("started_from") else "")
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     # a policy trained on from another (a candidate's folder, say) names it as the commands below do
     source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
               f"the {m} of the policy {policy} (made by the commands below)" for m, policy in started_from.items()}
     lineage = "".join(f"\nIts {m} was trained on from {source[m]}\n(how each "
                       f"version was made: {args.history})." for m, policy in started_from.items() if policy)
+    member_note = f" (the member {members[0]['name']})" if ensemble else ""
+    if ensemble:
+        lineage += ("\nIts classifier is an ensemble (`theta-sim ensemble`) of\n" + ";\n".join(
+            n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
+            for n, m in zip(named, members)) + f"\n(how each version was made: {args.history}).")
     wall_time = {m: f"{train_seconds[m] / 60:.1f} min ({len(h)} epoch{'s' if len(h) > 1 else ''}{went_on[m]})"
                  for m, h in history.items()}
     card = f"""# Model card: {meta['name']}
@@ -96,10 +117,9 @@ def write_card(args: argparse.Namespace) -> None:
 THETA's perception pipeline trained from scratch on synthetic renders of theta-sim's operator hand (no pretrained
 weights: none can be downloaded on the machine that trained it).{lineage}
 
-- Segmenter: {meta['segmenter']['arch']}, classifier: MobileNetV2 x{meta['classifier']['width_mult']}, {fusion},
+- Segmenter: {meta['segmenter']['arch']}, classifier: {classifier_words}, {fusion},
   15 x 10 bins; {inputs}; HSV filter: {'none' if meta['hsv_band'] is None else meta['hsv_band']}; softmax temperature {meta['temperature']}.
-- ONNX against torch on random inputs, largest difference in logits: classifier
-  {meta['classifier']['onnx_vs_torch_max_abs']:.2g}, segmenter {meta['segmenter']['onnx_vs_torch_max_abs']:.2g}.
+- ONNX against torch on random inputs, largest difference in logits: {export_words}, segmenter {meta['segmenter']['onnx_vs_torch_max_abs']:.2g}.
 
 ## How it was made
 
@@ -110,7 +130,7 @@ weights: none can be downloaded on the machine that trained it).{lineage}
 Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Training wall time (epochs summed):
 classifier {wall_time['classifier']}, segmenter
 {wall_time['segmenter']}. Last epoch on the validation split
-(one sample in ten of the training roots): classifier bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
+(one sample in ten of the training roots): classifier{member_note} bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
 MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
 {last['segmenter'].get('val_iou', 0):.3f}. Curves: `curves-classifier.png`, `curves-segmenter.png`.
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import torchvision.ops  # noqa: E402,F401
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,3 +93,26 @@ def tiny_policy(tiny_data, tmp_path_factory):
     assert main(["train", "--data", str(tiny_data), "--out", str(out), "--size", "48x48", "--epochs", "2",
                  "--batch", "8", "--width", "0.35", "--quiet"]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def train_classifier(tiny_data):
+    """train_classifier(start, out, width="0.35"): a classifier on 32x32 hand crops of tiny_data under ``start``'s
+    masks, trained for an epoch from ``start``'s weights (train --init-from) when its width is tiny_policy's."""
+    def train(start: Path, out: Path, width: str = "0.35") -> Path:
+        from theta_sim.cli import main
+
+        assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
+                     "--width", width, "--epochs", "1", "--batch", "8", "--lr", "1e-2", "--crop-masks", str(start),
+                     *(["--init-from", str(start)] if width == "0.35" else []), "--quiet"]) == 0
+        return out
+    return train
+
+
+@pytest.fixture(scope="session")
+def lineage(tiny_policy, train_classifier, tmp_path_factory):
+    """Two versions of one lineage sharing tiny_policy's segmenter: tiny_policy trained on, and that trained on
+    again (test_average_classifiers, test_ensemble)."""
+    folder = tmp_path_factory.mktemp("lineage")
+    parent = train_classifier(tiny_policy, folder / "parent")
+    return parent, train_classifier(parent, folder / "child")

@@ -20,24 +20,6 @@ def script():
     return module
 
 
-def _train_on(tiny_data, start: Path, out: Path, width: str = "0.35") -> Path:
-    """A classifier on 32x32 hand crops trained for an epoch from ``start``'s weights (train --init-from)."""
-    from theta_sim.cli import main
-
-    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
-                 "--width", width, "--epochs", "1", "--batch", "8", "--lr", "1e-2", "--crop-masks", str(start),
-                 *(["--init-from", str(start)] if width == "0.35" else []), "--quiet"]) == 0
-    return out
-
-
-@pytest.fixture(scope="module")
-def lineage(tiny_data, tiny_policy, tmp_path_factory):
-    """Two versions of one lineage: tiny_policy trained on, and that trained on again."""
-    folder = tmp_path_factory.mktemp("lineage")
-    parent = _train_on(tiny_data, tiny_policy, folder / "parent")
-    return parent, _train_on(tiny_data, parent, folder / "child")
-
-
 def _weights(path: Path) -> list[np.ndarray]:
     import onnx
     from onnx import numpy_helper
@@ -82,12 +64,12 @@ def test_a_policy_averaged_with_itself_is_unchanged(script, lineage, tmp_path):
     assert np.allclose(_logits(out, stacks), _logits(policy, stacks), atol=1e-5)
 
 
-def test_other_networks_an_occupied_folder_and_broken_files_are_refused(script, tiny_data, tiny_policy, lineage,
-                                                                        tmp_path, capsys):
+def test_other_networks_an_occupied_folder_and_broken_files_are_refused(script, tiny_policy, lineage,
+                                                                        train_classifier, tmp_path, capsys):
     import shutil
 
     parent = lineage[0]
-    wider = _train_on(tiny_data, tiny_policy, tmp_path / "wider", width="0.5")
+    wider = train_classifier(tiny_policy, tmp_path / "wider", width="0.5")
     assert script.main([str(tmp_path / "a"), str(parent), str(wider)]) != 0
     assert "width_mult" in capsys.readouterr().err
     assert not (tmp_path / "a").exists()  # nothing written for a refused average

@@ -329,6 +329,24 @@ def cmd_quantize(args) -> None:
           f"{report['classifier_bins_agree_vs_fp32']:.4f}. Measure it before use: theta-sim evaluate --policy {out}")
 
 
+def cmd_ensemble(args) -> None:
+    from theta_sim.perception.ensemble import ensemble_policy, member_policy
+
+    if args.member is not None:
+        if len(args.policies) != 1:
+            raise ThetaSimError("--member K takes one member out of one ensemble policy; name only that policy")
+        out = member_policy(args.policies[0], args.member, args.out)
+        meta = json.loads((out / "policy.json").read_text())
+        print(f"wrote {out}: member {args.member} of {args.policies[0]} as a policy of its own "
+              f"(it started from {meta['classifier'].get('started_from', 'nothing recorded')})")
+        return
+    out = ensemble_policy(args.policies, args.out)
+    ensemble = json.loads((out / "policy.json").read_text())["classifier"]["ensemble"]
+    print(f"wrote {out}: the mean of {len(ensemble['members'])} classifiers' bin logits "
+          f"({', '.join(member['name'] for member in ensemble['members'])}), largest difference from the members "
+          f"run alone {ensemble['vs_members_max_abs']:.2g}. Measure it before use: theta-sim evaluate --policy {out}")
+
+
 def cmd_ports(args) -> None:
     from theta_sim.actuation.serial_hand import list_ports
 
@@ -685,6 +703,19 @@ def build_parser() -> argparse.ArgumentParser:
                           help="how activation ranges are set (default %(default)s)")
     quantize.add_argument("--quiet", action="store_true", help="no progress bar")
     quantize.set_defaults(run=cmd_quantize)
+
+    ensemble = sub.add_parser(
+        "ensemble", help="combine the classifiers of several policies into one policy (the mean of their logits)",
+        description="Write a policy whose classifier is the mean of the bin logits of several policies' "
+                    "classifiers, as one ONNX file; the members must share the segmenter, crop, image size, bins "
+                    "and temperature (the first member's are kept). It costs one classifier run per member. With "
+                    "--member K, write member K of an ensemble policy back out as a policy of its own (to train on "
+                    "from it with `theta-sim train --init-from`).")
+    ensemble.add_argument("policies", nargs="+", metavar="POLICY",
+                          help="policy names or folders: two or more to combine, or one ensemble with --member")
+    ensemble.add_argument("--out", type=Path, required=True, metavar="DIR", help="the new policy folder")
+    ensemble.add_argument("--member", type=int, metavar="K", help="take member K (from 0) out of one ensemble")
+    ensemble.set_defaults(run=cmd_ensemble)
 
     ports = sub.add_parser("ports", help="list serial ports with their descriptions",
                            description="List the serial ports the OS reports, to find the hand's --port.")

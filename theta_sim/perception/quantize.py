@@ -13,8 +13,6 @@ import contextlib
 import io
 import json
 import logging
-import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +21,7 @@ from tqdm import tqdm
 
 from theta_sim.dataset.labels import load_labels
 from theta_sim.errors import ThetaSimError
-from theta_sim.files import write_atomic
+from theta_sim.files import staged_folder, write_atomic
 from theta_sim.perception.policy import POLICY_JSON, Policy, classifier_views
 from theta_sim.perception.views import stack_views
 
@@ -136,10 +134,7 @@ def quantize_policy(source: str | Path | None, roots: list[Path], out: Path, sam
         raise ThetaSimError(f"--out {out} is the policy itself; the int8 copy goes into a folder of its own")
     _check_replaceable(out, policy.folder)
     feeds = calibration_set(policy, roots, samples, progress)
-    staging = out.parent / f".{out.name}.partial"
-    shutil.rmtree(staging, ignore_errors=True)  # left by a run that was killed
-    staging.mkdir(parents=True)
-    try:
+    with staged_folder(out, last=POLICY_JSON) as staging:
         files = {role: f"{role}.int8.onnx" for role in INPUTS}
         for role, input_name in INPUTS.items():
             quantize_network(policy.folder / policy.meta["files"][role], staging / files[role], input_name,
@@ -163,11 +158,6 @@ def quantize_policy(source: str | Path | None, roots: list[Path], out: Path, sam
                                                                   for a, b in logits])), 4),
             "classifier_logits_max_abs_vs_fp32": round(float(max(np.abs(a - b).max() for a, b in logits)), 4)}
         write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
-        out.mkdir(parents=True, exist_ok=True)
-        for name in (*files.values(), POLICY_JSON):  # the models first, policy.json last
-            os.replace(staging / name, out / name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return out
 
 

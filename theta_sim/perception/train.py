@@ -371,6 +371,11 @@ def _start_from_policy(model: nn.Module, config: TrainConfig, views, masks, trai
     folder = Path(config.init_from)
     meta = read_policy_json(folder)
     theirs = meta.get(config.model, {})
+    if config.model == "classifier" and "ensemble" in theirs:  # several networks: which one to go on from?
+        names = ", ".join(f"{k}: {member.get('name')}" for k, member in enumerate(theirs["ensemble"]["members"]))
+        raise ThetaSimError(f"{folder}'s classifier is an ensemble ({names}): write the member to go on from as a "
+                            f"policy of its own with `theta-sim ensemble {folder} --member K --out DIR`, and "
+                            f"start from that")
     if config.model == "classifier":
         wanted = {"width_mult": config.width_mult, "fusion": config.fusion}
         given = {"width_mult": theirs.get("width_mult"), "fusion": theirs.get("fusion", "stack")}

@@ -1,0 +1,232 @@
+"""A policy whose classifier is the mean of several classifiers' bin logits (an ensemble), as one ONNX file.
+
+Classifiers that learned from different samples make partly different errors, so the mean of their logits can be nearer
+the truth than either (measured on theta-crop: docs/perception.md, "Ensembles"). The members' graphs are copied side by
+side into one graph, their names prefixed ``member<k>/``, all fed by the one input ``views``; a Mean node gives the
+policy's output ``logits`` (batch, 15, 10), and each member's own logits stay outputs of the graph
+(``member<k>/logits``) after it, so a member can be checked or taken out again (``extract_member``) with nothing but the
+policy's file. A policy runs an ensemble as any classifier: it reads the first output.
+
+Every member must share the policy's segmenter, crop, image size, bins and temperature: each classifier learned
+from that segmenter's masks, cut that way. The new policy keeps the first member's segmenter and settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from theta_sim.errors import ThetaSimError
+from theta_sim.files import staged_folder, write_atomic
+from theta_sim.perception.policy import POLICY_JSON, read_policy_json
+
+INPUT, OUTPUT = "views", "logits"  # the classifier's names, as export.py writes them
+SAME_IN_ALL = ("image_size", "bin_edges_deg", "temperature", "hsv_band", "crop")
+SAME_CLASSIFIER = ("arch", "width_mult", "fusion", "trained_on")
+CHECK_INPUTS = 4  # random stacks on which the merged graph is checked against its members run alone
+TOLERANCE = 1e-4  # float32 logits of order 10; a mean computed in another order differs by far less
+
+
+def member_prefix(index: int) -> str:
+    return f"member{index}/"
+
+
+def merge_classifiers(sources: list[Path], target: Path) -> float:
+    """Write ``target``: one ONNX graph whose output is the mean of the ``sources`` classifiers' bin logits.
+    Returns the largest difference, on random inputs, from the mean of the members run on their own."""
+    import onnx
+    from onnx import compose, helper
+
+    if len(sources) < 2:
+        raise ThetaSimError("an ensemble needs two or more classifiers")
+    models = [_load(path) for path in sources]
+    first = models[0].graph
+    for path, model in zip(sources[1:], models[1:]):
+        if _signature(model) != _signature(models[0]):
+            raise ThetaSimError(f"{path} takes or gives other shapes than {sources[0]} "
+                                f"({_signature(model)} against {_signature(models[0])}): not the same classifier")
+        if _opsets(model) != _opsets(models[0]):
+            raise ThetaSimError(f"{path} was exported for opsets {_opsets(model)}, {sources[0]} for "
+                                f"{_opsets(models[0])}: export both with the same theta-sim")
+    nodes, initializers, outputs = [], [], []
+    for index, model in enumerate(models):
+        prefix = member_prefix(index)
+        renamed = compose.add_prefix(model, prefix).graph
+        # the members read the one input; Identity costs nothing once onnxruntime folds it away
+        nodes.append(helper.make_node("Identity", [INPUT], [prefix + INPUT], name=f"{prefix}input"))
+        nodes += renamed.node
+        initializers += renamed.initializer
+        outputs.append(renamed.output[0])
+    mean = helper.make_node("Mean", [output.name for output in outputs], [OUTPUT], name="mean_of_members")
+    graph = helper.make_graph(nodes + [mean], "ensemble", [first.input[0]],
+                              [_renamed(first.output[0], OUTPUT)] + outputs, initializers)
+    merged = helper.make_model(graph, opset_imports=list(models[0].opset_import),
+                               producer_name="theta-sim ensemble")
+    merged.ir_version = models[0].ir_version
+    onnx.checker.check_model(merged)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(merged, str(target))
+    return _check(sources, target)
+
+
+def members_of(path: Path) -> int:
+    """How many members the ensemble graph at ``path`` holds (0: it is a single classifier)."""
+    outputs = [output.name for output in _load(path).graph.output]
+    return sum(1 for name in outputs if name.startswith("member") and name.endswith("/" + OUTPUT))
+
+
+def extract_member(source: Path, index: int, target: Path) -> None:
+    """Write ``target``: member ``index`` of the ensemble graph at ``source`` as a classifier of its own, the same
+    network that went in (its names keep their prefix)."""
+    import onnx.utils
+
+    count = members_of(source)
+    if count == 0:
+        raise ThetaSimError(f"{source} is a single classifier, not an ensemble")
+    if not 0 <= index < count:
+        raise ThetaSimError(f"{source} has members 0 to {count - 1}; there is no member {index}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    onnx.utils.extract_model(str(source), str(target), [INPUT], [member_prefix(index) + OUTPUT],
+                             check_model=True)
+
+
+def ensemble_policy(members: list[Path], out: Path) -> Path:
+    """Write the policy folder ``out``: the first member's policy with, as its classifier, the mean of all the
+    members' classifiers. Built beside ``out`` and moved in at the end, so a failed run leaves ``out`` as it was."""
+    from theta_sim.perception.policy import Policy, resolve_policy
+
+    folders = [resolve_policy(member) for member in members]
+    if len(folders) < 2:
+        raise ThetaSimError("an ensemble needs two or more policies (or --member K to take one out of one)")
+    if len({folder.resolve() for folder in folders}) < len(folders):
+        raise ThetaSimError("a policy is named twice: its members would not be independent")
+    out = Path(out)
+    if any(out.resolve() == folder.resolve() for folder in folders):
+        raise ThetaSimError(f"--out {out} is one of the members; the ensemble goes into a folder of its own")
+    _check_new(out)
+    metas = [read_policy_json(folder) for folder in folders]
+    base, base_folder = metas[0], folders[0]
+    for folder, meta in zip(folders, metas):
+        if "ensemble" in meta["classifier"]:
+            raise ThetaSimError(f"{folder} is an ensemble already; name its members instead")
+        if "quantization" in meta:
+            raise ThetaSimError(f"{folder} is an int8 copy; build the ensemble from float policies, then quantize it")
+        differing = [key for key in SAME_IN_ALL if meta.get(key) != base.get(key)]
+        differing += [f"classifier {key}" for key in SAME_CLASSIFIER
+                      if meta["classifier"].get(key) != base["classifier"].get(key)]
+        if _digest(folder / meta["files"]["segmenter"]) != _digest(base_folder / base["files"]["segmenter"]):
+            differing.append("segmenter (each classifier learned its own segmenter's masks)")
+        if differing:
+            raise ThetaSimError(f"{folder} and {base_folder} differ in {', '.join(differing)}: one policy cannot "
+                                f"run both classifiers")
+    with staged_folder(out, last=POLICY_JSON) as staging:
+        files = {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"}
+        shutil.copyfile(base_folder / base["files"]["segmenter"], staging / files["segmenter"])
+        difference = merge_classifiers([folder / meta["files"]["classifier"] for folder, meta in zip(folders, metas)],
+                                       staging / files["classifier"])
+        classifier = {key: base["classifier"][key] for key in SAME_CLASSIFIER if key in base["classifier"]}
+        classifier["ensemble"] = {
+            "combine": "mean of the members' bin logits",
+            "members": [{"name": meta["name"], **{key: value for key, value in meta["classifier"].items()
+                                                  if key not in SAME_CLASSIFIER}} for meta in metas],
+            "vs_members_max_abs": difference}
+        meta = {**base, "name": out.name, "files": files, "classifier": classifier,
+                "segmenter": {**base["segmenter"], "copied_from": base["name"]}}
+        meta.pop("card", None)  # the members' held-out figures are not the ensemble's
+        write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+        Policy(staging)  # it loads as any policy does
+    return out
+
+
+def member_policy(source: Path | str, index: int, out: Path) -> Path:
+    """Write the policy folder ``out``: the ensemble policy ``source`` with member ``index`` as its classifier,
+    as that member was before it joined (for instance to train on from it with ``theta-sim train --init-from``)."""
+    from theta_sim.perception.policy import Policy, resolve_policy
+
+    folder = resolve_policy(source)
+    meta = read_policy_json(folder)
+    ensemble = meta["classifier"].get("ensemble")
+    if ensemble is None:
+        raise ThetaSimError(f"{folder}'s classifier is a single network, not an ensemble: it has no members")
+    out = Path(out)
+    if out.resolve() == folder.resolve():
+        raise ThetaSimError(f"--out {out} is the ensemble itself; the member goes into a folder of its own")
+    _check_new(out)
+    with staged_folder(out, last=POLICY_JSON) as staging:
+        files = dict(meta["files"])
+        shutil.copyfile(folder / files["segmenter"], staging / files["segmenter"])
+        extract_member(folder / files["classifier"], index, staging / files["classifier"])
+        member = dict(ensemble["members"][index])
+        classifier = {key: value for key, value in meta["classifier"].items() if key != "ensemble"}
+        classifier.update({key: value for key, value in member.items() if key != "name"})
+        classifier["member_of"] = meta["name"]
+        new = {**meta, "name": out.name, "classifier": classifier}
+        new.pop("card", None)
+        write_atomic(staging / POLICY_JSON, (json.dumps(new, indent=2) + "\n").encode())
+        Policy(staging)
+    return out
+
+
+def _load(path: Path):
+    import onnx
+
+    try:
+        return onnx.load(str(path))
+    except Exception as error:  # a missing file (OSError), or protobuf's DecodeError for a truncated or foreign one
+        raise ThetaSimError(f"cannot read {path} as ONNX: {type(error).__name__}: {error}") from None
+
+
+def _shape(value_info) -> list:
+    return [d.dim_value or d.dim_param for d in value_info.type.tensor_type.shape.dim]
+
+
+def _signature(model) -> tuple:
+    graph = model.graph
+    if len(graph.input) != 1 or graph.input[0].name != INPUT:
+        return ("inputs", [i.name for i in graph.input])
+    return (_shape(graph.input[0]), _shape(graph.output[0]), graph.output[0].type.tensor_type.elem_type)
+
+
+def _opsets(model) -> dict:
+    return {opset.domain: opset.version for opset in model.opset_import}
+
+
+def _renamed(value_info, name: str):
+    copy = type(value_info)()
+    copy.CopyFrom(value_info)
+    copy.name = name
+    return copy
+
+
+def _check(sources: list[Path], target: Path) -> float:
+    """The merged graph's mean against the members run alone, on random stacks of the members' input shape."""
+    import onnxruntime as ort
+
+    sessions = [ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]) for path in sources]
+    merged = ort.InferenceSession(str(target), providers=["CPUExecutionProvider"])
+    shape = [side if isinstance(side, int) else 1 for side in sessions[0].get_inputs()[0].shape]
+    inputs = np.random.default_rng(0).random((CHECK_INPUTS, *shape[1:]), dtype=np.float32)
+    difference = 0.0
+    for stack in inputs:
+        feed = {INPUT: stack[None]}
+        expected = np.mean([session.run(None, feed)[0] for session in sessions], axis=0)
+        difference = max(difference, float(np.abs(merged.run([OUTPUT], feed)[0] - expected).max()))
+    if difference > TOLERANCE:
+        raise ThetaSimError(f"{target}: the merged classifier differs from its members' mean by {difference:g}")
+    return difference
+
+
+def _digest(path: Path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as error:
+        raise ThetaSimError(f"cannot read {path}: {error.strerror}") from None
+
+
+def _check_new(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ThetaSimError(f"--out {out} exists and is not an empty folder; give a new one")
