@@ -278,7 +278,9 @@ def cmd_train(args) -> None:
                            "keypoint_loss": args.keypoint_loss,
                            "heatmap_loss": args.heatmap_loss,
                            "bin_targets": args.bin_targets,
-                           "widen_channels": args.widen_channels} if model == "classifier" else {}
+                           "widen_channels": args.widen_channels,
+                           "teacher": str(resolve_policy(args.teacher).resolve()) if args.teacher else None,
+                           "distill": args.distill} if model == "classifier" else {}
         config = TrainConfig(model=model, size=size, epochs=args.epochs, batch=args.batch, lr=args.lr,
                              width_mult=args.width, segmenter=args.segmenter, seed=args.seed,
                              max_samples=args.max_samples, pretrained=args.pretrained, crop_margin=args.crop_margin,
@@ -642,6 +644,12 @@ def build_parser() -> argparse.ArgumentParser:
     training.add_argument("--angle-loss", type=float, default=0.0, metavar="W",
                           help="classifier: add W x the expected angle's L1 error in bin widths to the focal loss "
                                "(default %(default)s: the paper's loss alone)")
+    training.add_argument("--teacher", metavar="POLICY",
+                          help="classifier with --crop: learn the soft bins of this policy's classifier too (knowledge "
+                               "distillation; an ensemble's mean, say, into one network), run on each training batch")
+    training.add_argument("--distill", type=float, default=0.5, metavar="A",
+                          help="with --teacher: the share of the bin loss learned from the teacher's softmax at the "
+                               "inference temperature, the rest from the labels (default %(default)s)")
     training.add_argument("--bin-targets", choices=("hard", "two-hot"), default="hard",
                           help="classifier: hard (the paper's focal loss on the true bin) or two-hot (each angle "
                                "split between its two nearest bin centres, cross-entropy at the inference "

@@ -109,7 +109,10 @@ def segmenter_source(source: Path) -> SegmenterSource:
 
 def _lineage(config: TrainConfig) -> dict:
     """What a network's policy.json entry says of the policy folder its training went on from (train --init-from)."""
-    return {"started_from": Path(config.init_from).name} if config.init_from else {}
+    lineage = {"started_from": Path(config.init_from).name} if config.init_from else {}
+    if config.teacher:  # train --teacher: its soft bins were learned as well
+        lineage.update(taught_by=Path(config.teacher).name, distill=config.distill)
+    return lineage
 
 
 def write_policy(folder: Path, classifier_checkpoint: Path, segmenter: Path, name: str,

@@ -71,3 +71,12 @@ def two_hot_loss(logits: torch.Tensor, angles: torch.Tensor, bins: torch.Tensor,
     if weights is not None:
         loss = loss * weights.gather(1, bins.T).T
     return loss.mean()
+
+
+def distillation_loss(logits: torch.Tensor, teacher_logits: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Mean over samples and joints of T^2 x KL(teacher || student) between the softmaxes of ``teacher_logits`` and
+    ``logits`` (B, 15, 10) at ``temperature`` (Hinton, Vinyals and Dean 2015, "Distilling the Knowledge in a Neural
+    Network", Sec. 2: the T^2 keeps the soft targets' gradients on the scale of the hard ones' as T changes)."""
+    teacher = F.softmax(teacher_logits / temperature, dim=-1)
+    log_student = F.log_softmax(logits / temperature, dim=-1)
+    return temperature ** 2 * (teacher * (teacher.clamp_min(1e-12).log() - log_student)).sum(-1).mean()

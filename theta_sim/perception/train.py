@@ -33,7 +33,8 @@ from theta_sim.files import write_atomic
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.architectures import FUSIONS, NEW_CHANNELS, SEGMENTER_MEAN, SEGMENTER_STD, SEGMENTERS, require
 from theta_sim.perception.bins import TEMPERATURE
-from theta_sim.perception.losses import expected_angle_loss, focal_loss, inverse_frequency_weights, two_hot_loss
+from theta_sim.perception.losses import (distillation_loss, expected_angle_loss, focal_loss, inverse_frequency_weights,
+                                         two_hot_loss)
 from theta_sim.perception.models import AngleClassifier, Segmenter
 from theta_sim.twin.cameras import CAMERA_NAMES
 
@@ -52,7 +53,7 @@ MEMORY_FORMAT = torch.channels_last
 # does not care which --segmenter was given, a segmenter's not which --width).
 _ONLY_FOR = {"segmenter": ("segmenter",),
              "classifier": ("width_mult", "crop_size", "crop_margin", "crop_masks", "augment", "angle_loss",
-                            "fusion", "keypoint_loss", "heatmap_loss", "bin_targets")}
+                            "fusion", "keypoint_loss", "heatmap_loss", "bin_targets", "teacher", "distill")}
 
 
 def _applying(model: str, settings: dict) -> dict:
@@ -88,6 +89,8 @@ class TrainConfig:
     bin_targets: str = "hard"  # classifier: BIN_TARGETS; two-hot puts each angle between its two nearest centres
     init_from: str | None = None  # a policy folder whose network (classifier or segmenter) training starts from
     widen_channels: str = "fresh"  # classifier from a narrower policy: its extra channels (widen.NEW_CHANNELS)
+    teacher: str | None = None  # classifier: a policy folder whose classifier's soft bins are learned as well
+    distill: float = 0.5  # with a teacher: the share of the bin loss that is distillation_loss, the rest the labels'
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -109,6 +112,12 @@ class TrainConfig:
                                 "crop_size too (--crop N, e.g. --crop 96)")
         if self.init_from is not None and self.pretrained is not None:
             raise ThetaSimError("start from a policy (init_from) or from torchvision weights (pretrained), not both")
+        if self.teacher is not None and (self.model != "classifier" or self.crop_size is None):
+            raise ThetaSimError("a teacher (--teacher) teaches a classifier on hand crops: use it with --model "
+                                "classifier and --crop N, as the teacher policy was trained")
+        if not 0 < self.distill <= 1:
+            raise ThetaSimError(f"distill (--distill) is the share of the bin loss learned from the teacher, in "
+                                f"(0, 1]; not {self.distill}")
         if self.crop_masks is not None and self.crop_size is None:
             raise ThetaSimError("crop_masks (another policy's segmenter masks) is only used with a crop_size")
 
@@ -503,6 +512,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
         _unwrap(model).load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         history, start = History(state["history"]), state["epoch"]
+    teacher = _teacher_session(config) if config.teacher else None
     bins = torch.from_numpy(angle_to_bin(angles)).long()
     weights = inverse_frequency_weights(bins[train_index])
     steps_per_epoch = len(range(0, len(train_index), config.batch))
@@ -523,7 +533,7 @@ def train(roots: list[Path], out: Path, config: TrainConfig, resume: bool = Fals
             if len(chosen) == 0:
                 continue
             loss = _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_points, weights, chosen,
-                         generator)
+                         generator, teacher)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -570,8 +580,31 @@ def _masks_of(masks, chosen):
     return None if masks is None else torch.from_numpy(masks[chosen])
 
 
+def _teacher_session(config: TrainConfig):
+    """An onnxruntime session of the teacher policy's classifier, checked to take the crops this run cuts."""
+    import onnxruntime as ort
+
+    from theta_sim.perception.policy import read_policy_json
+
+    folder = Path(config.teacher)
+    meta = read_policy_json(folder)
+    crop = meta.get("crop") or {}
+    if crop.get("size") != config.crop_size or crop.get("margin") != config.crop_margin:
+        raise ThetaSimError(f"the teacher {folder} cuts {crop.get('size')} px crops at margin {crop.get('margin')}, "
+                            f"this run {config.crop_size} at {config.crop_margin}: it would be taught on crops it "
+                            f"never saw")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads, options.inter_op_num_threads = torch.get_num_threads(), 1
+    try:
+        return ort.InferenceSession(str(folder / meta["files"]["classifier"]), options,
+                                    providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime's own exception types for missing and broken files
+        raise ThetaSimError(f"cannot load the teacher's classifier in {folder}: {type(error).__name__}: "
+                            f"{str(error).splitlines()[0]}") from None
+
+
 def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_points, weights, chosen,
-          generator) -> torch.Tensor:
+          generator, teacher=None) -> torch.Tensor:
     batch_views, batch_masks = torch.from_numpy(views[chosen]), _masks_of(masks, chosen)
     if config.model == "classifier":
         from theta_sim.perception.heatmaps import heatmap_loss, move_points
@@ -588,6 +621,9 @@ def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_poin
             loss = two_hot_loss(logits, angle_targets[chosen], bins[chosen], weights, TEMPERATURE)
         else:
             loss = focal_loss(logits, bins[chosen], weights)
+        if teacher is not None:  # on the same augmented pixels the student sees
+            taught = torch.from_numpy(teacher.run(None, {"views": batch.contiguous().numpy()})[0])
+            loss = (1 - config.distill) * loss + config.distill * distillation_loss(logits, taught, TEMPERATURE)
         if config.angle_loss:
             loss = loss + config.angle_loss * expected_angle_loss(logits, angle_targets[chosen], TEMPERATURE)
         if config.keypoint_loss:
