@@ -85,6 +85,7 @@ def write_card(args: argparse.Namespace) -> None:
     went_on = {m: f", going on from the policy {policy}" if policy else "" for m, policy in started_from.items()}
     classifier_words = f"MobileNetV2 x{meta['classifier']['width_mult']}"
     export_words = f"classifier\n  {meta['classifier'].get('onnx_vs_torch_max_abs', 0):.2g}"
+    member_note = ""
     ensemble = meta["classifier"].get("ensemble")
     if ensemble:  # theta-sim ensemble: the curves and metrics copied in are its first member's
         members = ensemble["members"]
@@ -97,6 +98,7 @@ def write_card(args: argparse.Namespace) -> None:
                         + f"\n  (their mean, one graph, against the members run alone: "
                           f"{ensemble['vs_members_max_abs']:.2g})")
         first = members[0]
+        member_note = f" (the member {first['name']})"
         went_on["classifier"] = f", the member {first['name']}" + (
             f" going on from the policy {first['started_from']}" if first.get("started_from") else "")
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
@@ -105,7 +107,6 @@ def write_card(args: argparse.Namespace) -> None:
               f"the {m} of the policy {policy} (made by the commands below)" for m, policy in started_from.items()}
     lineage = "".join(f"\nIts {m} was trained on from {source[m]}\n(how each "
                       f"version was made: {args.history})." for m, policy in started_from.items() if policy)
-    member_note = f" (the member {members[0]['name']})" if ensemble else ""
     if ensemble:
         lineage += ("\nIts classifier is an ensemble (`theta-sim ensemble`) of\n" + ";\n".join(
             n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")

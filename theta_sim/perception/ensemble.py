@@ -110,6 +110,7 @@ def ensemble_policy(members: list[Path], out: Path) -> Path:
     _check_new(out)
     metas = [read_policy_json(folder) for folder in folders]
     base, base_folder = metas[0], folders[0]
+    base_segmenter = _digest(base_folder / base["files"]["segmenter"])
     for folder, meta in zip(folders, metas):
         if "ensemble" in meta["classifier"]:
             raise ThetaSimError(f"{folder} is an ensemble already; name its members instead")
@@ -118,7 +119,7 @@ def ensemble_policy(members: list[Path], out: Path) -> Path:
         differing = [key for key in SAME_IN_ALL if meta.get(key) != base.get(key)]
         differing += [f"classifier {key}" for key in SAME_CLASSIFIER
                       if meta["classifier"].get(key) != base["classifier"].get(key)]
-        if _digest(folder / meta["files"]["segmenter"]) != _digest(base_folder / base["files"]["segmenter"]):
+        if _digest(folder / meta["files"]["segmenter"]) != base_segmenter:
             differing.append("segmenter (each classifier learned its own segmenter's masks)")
         if differing:
             raise ThetaSimError(f"{folder} and {base_folder} differ in {', '.join(differing)}: one policy cannot "

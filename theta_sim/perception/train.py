@@ -582,9 +582,7 @@ def _masks_of(masks, chosen):
 
 def _teacher_session(config: TrainConfig):
     """An onnxruntime session of the teacher policy's classifier, checked to take the crops this run cuts."""
-    import onnxruntime as ort
-
-    from theta_sim.perception.policy import read_policy_json
+    from theta_sim.perception.policy import _session, read_policy_json
 
     folder = Path(config.teacher)
     meta = read_policy_json(folder)
@@ -593,14 +591,7 @@ def _teacher_session(config: TrainConfig):
         raise ThetaSimError(f"the teacher {folder} cuts {crop.get('size')} px crops at margin {crop.get('margin')}, "
                             f"this run {config.crop_size} at {config.crop_margin}: it would be taught on crops it "
                             f"never saw")
-    options = ort.SessionOptions()
-    options.intra_op_num_threads, options.inter_op_num_threads = torch.get_num_threads(), 1
-    try:
-        return ort.InferenceSession(str(folder / meta["files"]["classifier"]), options,
-                                    providers=["CPUExecutionProvider"])
-    except Exception as error:  # onnxruntime's own exception types for missing and broken files
-        raise ThetaSimError(f"cannot load the teacher's classifier in {folder}: {type(error).__name__}: "
-                            f"{str(error).splitlines()[0]}") from None
+    return _session(folder / meta["files"]["classifier"], torch.get_num_threads(), "classifier (the teacher)")
 
 
 def _loss(model, config, views, masks, bins, angle_targets, keypoints, crop_points, weights, chosen,
