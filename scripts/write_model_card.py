@@ -101,6 +101,13 @@ def write_card(args: argparse.Namespace) -> None:
         member_note = f" (the member {first['name']})"
         went_on["classifier"] = f", the member {first['name']}" + (
             f" going on from the policy {first['started_from']}" if first.get("started_from") else "")
+    averaged = meta["classifier"].get("averaged_from")
+    if averaged:  # scripts/average_classifiers.py: the curves and metrics copied in are the last policy's
+        named = [name if name != meta["name"] else f"an earlier version of {meta['name']}" for name in averaged]
+        classifier_words = (f"MobileNetV2 x{meta['classifier']['width_mult']} whose weights are the\n"
+                            f"  element-wise mean of {len(averaged)} classifiers' ({'; '.join(named)})")
+        member_note = f" (of {named[-1]}, whose records it keeps)"
+        went_on["classifier"] = f", {named[-1]}"
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     # a policy trained on from another (a candidate's folder, say) names it as the commands below do
     source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
@@ -111,6 +118,13 @@ def write_card(args: argparse.Namespace) -> None:
         lineage += ("\nIts classifier is an ensemble (`theta-sim ensemble`) of\n" + ";\n".join(
             n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
             for n, m in zip(named, members)) + f"\n(how each version was made: {args.history}).")
+    if averaged:
+        lineage += (f"\nIts classifier's weights are the element-wise mean (`scripts/average_classifiers.py`) of those "
+                    f"of\n{'; '.join(named)}\n(how each version was made: {args.history}).")
+    if meta["classifier"].get("taught_by"):  # theta-sim train --teacher
+        teacher, share = meta["classifier"]["taught_by"], meta["classifier"]["distill"]
+        lineage += (f"\nIts classifier learned in part from the classifier of the policy {teacher} (distillation: "
+                    f"a share\n{share} of its bin loss, `theta-sim train --teacher`).")
     wall_time = {m: f"{train_seconds[m] / 60:.1f} min ({len(h)} epoch{'s' if len(h) > 1 else ''}{went_on[m]})"
                  for m, h in history.items()}
     card = f"""# Model card: {meta['name']}

@@ -1,0 +1,68 @@
+"""scripts/write_model_card.py: a policy's card names what its classifier came from (trained on from another
+policy, averaged from several, taught by one) and holds the held-out figures it computed."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def card_writer():
+    return _script("write_model_card")
+
+
+def _card(card_writer, policy: Path, tiny_data: Path, tiny_policy: Path, tmp_path: Path) -> str:
+    """The card of ``policy``, held out on tiny_data (its segmenter's records taken from tiny_policy, which
+    trained it: a classifier-only run writes only the classifier's)."""
+    if not (policy / "metrics-segmenter.json").is_file():
+        shutil.copyfile(tiny_policy / "metrics-segmenter.json", policy / "metrics-segmenter.json")
+    commands = tmp_path / "commands.sh"
+    commands.write_text("theta-sim train ...\n")
+    card_writer.write_card(argparse.Namespace(policy=policy, heldout=[f"tiny={tiny_data}"], commands=commands,
+                                              notes=None, history="docs/history.md"))
+    return (policy / "MODEL_CARD.md").read_text()
+
+
+def test_a_card_names_the_policy_trained_on_from_and_its_held_out_figures(card_writer, lineage, tiny_data,
+                                                                          tiny_policy, tmp_path):
+    child = tmp_path / "child"
+    shutil.copytree(lineage[1], child)
+    card = _card(card_writer, child, tiny_data, tiny_policy, tmp_path)
+    assert "trained on from the classifier of the policy parent" in card
+    figures = json.loads((child / "policy.json").read_text())["card"]["tiny"]
+    rows = len((tiny_data / "labels.csv").read_text().splitlines()) - 1
+    assert f"| tiny (seed 3, {rows} samples) | {figures['accuracy']:.4f} |" in card and figures["n_samples"] == rows
+    assert (child / "confusion-tiny.png").is_file()
+
+
+def test_a_card_names_the_classifiers_averaged_and_the_teacher(card_writer, lineage, tiny_data, tiny_policy,
+                                                               tmp_path):
+    soup = tmp_path / "soup"
+    assert _script("average_classifiers").main([str(soup), str(lineage[0]), str(lineage[1])]) == 0
+    card = _card(card_writer, soup, tiny_data, tiny_policy, tmp_path)
+    assert "element-wise mean of 2 classifiers' (parent; child)" in card
+    assert "mean (`scripts/average_classifiers.py`) of those of\nparent; child" in card
+    assert "teacher" not in card
+
+    taught = tmp_path / "taught"
+    shutil.copytree(lineage[1], taught)
+    meta = json.loads((taught / "policy.json").read_text())
+    meta["classifier"].update(taught_by="pair", distill=0.5)  # as train --teacher pair --distill 0.5 records it
+    (taught / "policy.json").write_text(json.dumps(meta))
+    card = _card(card_writer, taught, tiny_data, tiny_policy, tmp_path)
+    assert "learned in part from the classifier of the policy pair (distillation: a share\n0.5 of its bin loss" in card
