@@ -112,7 +112,7 @@ def train_classifier(tiny_data):
 @pytest.fixture(scope="session")
 def lineage(tiny_policy, train_classifier, tmp_path_factory):
     """Two versions of one lineage sharing tiny_policy's segmenter: tiny_policy trained on, and that trained on
-    again (test_average_classifiers, test_ensemble)."""
+    again (test_average_weights, test_ensemble)."""
     folder = tmp_path_factory.mktemp("lineage")
     parent = train_classifier(tiny_policy, folder / "parent")
     return parent, train_classifier(parent, folder / "child")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from theta_sim.cli import main
+
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 
@@ -53,10 +55,10 @@ def test_a_card_names_the_policy_trained_on_from_and_its_held_out_figures(card_w
 def test_a_card_names_the_classifiers_averaged_and_the_teacher(card_writer, lineage, tiny_data, tiny_policy,
                                                                tmp_path):
     soup = tmp_path / "soup"
-    assert _script("average_classifiers").main([str(soup), str(lineage[0]), str(lineage[1])]) == 0
+    assert main(["ensemble", "--average-weights", str(lineage[0]), str(lineage[1]), "--out", str(soup)]) == 0
     card = _card(card_writer, soup, tiny_data, tiny_policy, tmp_path)
     assert "element-wise mean of 2 classifiers' (parent; child)" in card
-    assert "mean (`scripts/average_classifiers.py`) of those of\nparent; child" in card
+    assert "mean (`theta-sim ensemble --average-weights`) of those of\nparent; child" in card
     assert "teacher" not in card
 
     taught = tmp_path / "taught"

@@ -332,8 +332,11 @@ def cmd_quantize(args) -> None:
 
 
 def cmd_ensemble(args) -> None:
-    from theta_sim.perception.ensemble import ensemble_policy, member_policy
+    from theta_sim.perception.ensemble import average_policy, ensemble_policy, member_policy
 
+    if args.member is not None and args.average_weights:
+        raise ThetaSimError("--member K takes a member out of an ensemble; --average-weights makes a new policy: "
+                            "give one of them")
     if args.member is not None:
         if len(args.policies) != 1:
             raise ThetaSimError("--member K takes one member out of one ensemble policy; name only that policy")
@@ -341,6 +344,13 @@ def cmd_ensemble(args) -> None:
         meta = json.loads((out / "policy.json").read_text())
         print(f"wrote {out}: member {args.member} of {args.policies[0]} as a policy of its own "
               f"(it started from {meta['classifier'].get('started_from', 'nothing recorded')})")
+        return
+    if args.average_weights:
+        out = average_policy(args.policies, args.out)
+        classifier = json.loads((out / "policy.json").read_text())["classifier"]
+        print(f"wrote {out}: one classifier whose weights are the mean of {len(classifier['averaged_from'])} "
+              f"classifiers' ({', '.join(classifier['averaged_from'])}), read back into torch within "
+              f"{classifier['onnx_vs_torch_max_abs']:.2g}. Measure it before use: theta-sim evaluate --policy {out}")
         return
     out = ensemble_policy(args.policies, args.out)
     ensemble = json.loads((out / "policy.json").read_text())["classifier"]["ensemble"]
@@ -713,16 +723,21 @@ def build_parser() -> argparse.ArgumentParser:
     quantize.set_defaults(run=cmd_quantize)
 
     ensemble = sub.add_parser(
-        "ensemble", help="combine the classifiers of several policies into one policy (the mean of their logits)",
+        "ensemble", help="combine the classifiers of several policies into one policy (the mean of their logits, "
+                         "or of their weights)",
         description="Write a policy whose classifier is the mean of the bin logits of several policies' "
                     "classifiers, as one ONNX file; the members must share the segmenter, crop, image size, bins "
                     "and temperature (the first member's are kept). It costs one classifier run per member. With "
-                    "--member K, write member K of an ensemble policy back out as a policy of its own (to train on "
-                    "from it with `theta-sim train --init-from`).")
+                    "--average-weights, write one classifier whose every weight is the mean of the members' instead "
+                    "(one run, as any policy); that only means something for versions of one lineage, each trained "
+                    "on from another with `theta-sim train --init-from`. With --member K, write member K of an "
+                    "ensemble policy back out as a policy of its own (to train on from it).")
     ensemble.add_argument("policies", nargs="+", metavar="POLICY",
                           help="policy names or folders: two or more to combine, or one ensemble with --member")
     ensemble.add_argument("--out", type=Path, required=True, metavar="DIR", help="the new policy folder")
     ensemble.add_argument("--member", type=int, metavar="K", help="take member K (from 0) out of one ensemble")
+    ensemble.add_argument("--average-weights", action="store_true",
+                          help="one network, the mean of the members' weights (versions of one lineage only)")
     ensemble.set_defaults(run=cmd_ensemble)
 
     ports = sub.add_parser("ports", help="list serial ports with their descriptions",

@@ -1,4 +1,5 @@
-"""A policy whose classifier is the mean of several classifiers' bin logits (an ensemble), as one ONNX file.
+"""Policies combined from several policies' classifiers: an ensemble, whose classifier is the mean of their bin
+logits as one ONNX file, and an average, one network whose weights are the mean of theirs.
 
 Classifiers that learned from different samples make partly different errors, so the mean of their logits can be nearer
 the truth than either (measured on theta-crop: docs/perception.md, "Ensembles"). The members' graphs are copied side by
@@ -6,6 +7,9 @@ side into one graph, their names prefixed ``member<k>/``, all fed by the one inp
 policy's output ``logits`` (batch, 15, 10), and each member's own logits stay outputs of the graph
 (``member<k>/logits``) after it, so a member can be checked or taken out again (``extract_member``) with nothing but the
 policy's file. A policy runs an ensemble as any classifier: it reads the first output.
+
+An average (``average_policy``) costs one classifier run, as any policy; it only means something for versions of one
+lineage, each trained on from another's exported weights (measured on theta-crop: docs/perception.md, "Averages").
 
 Every member must share the policy's segmenter, crop, image size, bins and temperature: each classifier learned
 from that segmenter's masks, cut that way. The new policy keeps the first member's segmenter and settings.
@@ -27,7 +31,9 @@ from theta_sim.perception.policy import POLICY_JSON, read_policy_json
 INPUT, OUTPUT = "views", "logits"  # the classifier's names, as export.py writes them
 SAME_IN_ALL = ("image_size", "bin_edges_deg", "temperature", "hsv_band", "crop")
 SAME_CLASSIFIER = ("arch", "width_mult", "fusion", "trained_on")
-CHECK_INPUTS = 4  # random stacks on which the merged graph is checked against its members run alone
+CHECK_INPUTS = 4  # random stacks on which a merged or averaged graph is checked
+TRAINING_RECORDS = ("metrics-classifier.json", "curves-classifier.png", "metrics-segmenter.json",
+                    "curves-segmenter.png")  # an average keeps its first member's, named as its in the card
 TOLERANCE = 1e-4  # float32 logits of order 10; a mean computed in another order differs by far less
 
 
@@ -97,33 +103,12 @@ def extract_member(source: Path, index: int, target: Path) -> None:
 def ensemble_policy(members: list[Path], out: Path) -> Path:
     """Write the policy folder ``out``: the first member's policy with, as its classifier, the mean of all the
     members' classifiers. Built beside ``out`` and moved in at the end, so a failed run leaves ``out`` as it was."""
-    from theta_sim.perception.policy import Policy, resolve_policy
+    from theta_sim.perception.policy import Policy
 
-    folders = [resolve_policy(member) for member in members]
-    if len(folders) < 2:
-        raise ThetaSimError("an ensemble needs two or more policies (or --member K to take one out of one)")
-    if len({folder.resolve() for folder in folders}) < len(folders):
-        raise ThetaSimError("a policy is named twice: its members would not be independent")
     out = Path(out)
-    if any(out.resolve() == folder.resolve() for folder in folders):
-        raise ThetaSimError(f"--out {out} is one of the members; the ensemble goes into a folder of its own")
-    _check_new(out)
-    metas = [read_policy_json(folder) for folder in folders]
+    folders = _distinct_members(members, out, "an ensemble")
+    metas = _compatible_members(folders)
     base, base_folder = metas[0], folders[0]
-    base_segmenter = _digest(base_folder / base["files"]["segmenter"])
-    for folder, meta in zip(folders, metas):
-        if "ensemble" in meta["classifier"]:
-            raise ThetaSimError(f"{folder} is an ensemble already; name its members instead")
-        if "quantization" in meta:
-            raise ThetaSimError(f"{folder} is an int8 copy; build the ensemble from float policies, then quantize it")
-        differing = [key for key in SAME_IN_ALL if meta.get(key) != base.get(key)]
-        differing += [f"classifier {key}" for key in SAME_CLASSIFIER
-                      if meta["classifier"].get(key) != base["classifier"].get(key)]
-        if _digest(folder / meta["files"]["segmenter"]) != base_segmenter:
-            differing.append("segmenter (each classifier learned its own segmenter's masks)")
-        if differing:
-            raise ThetaSimError(f"{folder} and {base_folder} differ in {', '.join(differing)}: one policy cannot "
-                                f"run both classifiers")
     with staged_folder(out, last=POLICY_JSON) as staging:
         files = {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"}
         shutil.copyfile(base_folder / base["files"]["segmenter"], staging / files["segmenter"])
@@ -141,6 +126,84 @@ def ensemble_policy(members: list[Path], out: Path) -> Path:
         write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
         Policy(staging)  # it loads as any policy does
     return out
+
+
+def average_policy(members: list[Path | str], out: Path) -> Path:
+    """Write the policy folder ``out``: the first member's policy with, as its classifier, one network whose every
+    weight is the mean of that weight over the members' classifiers ("model soup"; Wortsman et al. 2022).
+
+    The mean is taken over the exported ONNX weights, each batch norm folded into the convolution before it.
+    Training that goes on from a policy (``theta-sim train --init-from``) starts from exactly those weights, so the
+    versions of one such lineage share them as a parametrisation and their mean is a network between them; the
+    weights of unrelated trainings have no such meaning, and their mean is useless. Unlike an ensemble it costs one
+    classifier run. Built beside ``out`` and moved in at the end."""
+    from theta_sim.perception.policy import Policy
+
+    out = Path(out)
+    folders = _distinct_members(members, out, "an average")
+    metas = _compatible_members(folders)
+    base, base_folder = metas[0], folders[0]
+    sources = [folder / meta["files"]["classifier"] for folder, meta in zip(folders, metas)]
+    mean = mean_graph([_load(path) for path in sources], sources)
+    with staged_folder(out, last=POLICY_JSON) as staging:
+        for record in ("segmenter.onnx", *TRAINING_RECORDS):
+            source = base_folder / (base["files"]["segmenter"] if record == "segmenter.onnx" else record)
+            if source.is_file():
+                shutil.copyfile(source, staging / record)
+        write_atomic(staging / "classifier.onnx", mean.SerializeToString())
+        classifier = {key: value for key, value in base["classifier"].items() if key != "started_from"}
+        classifier["averaged_from"] = [meta["name"] for meta in metas]
+        classifier["onnx_vs_torch_max_abs"] = _read_back_difference(staging / "classifier.onnx", base)
+        meta = {**base, "name": out.name, "files": {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"},
+                "classifier": classifier}
+        meta.pop("card", None)  # the card's figures are the first member's, not this network's
+        write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
+        Policy(staging)
+    return out
+
+
+def mean_graph(graphs: list, names: list[Path]):
+    """A copy of the first graph with each float weight the mean of that weight over ``graphs``. Weights are
+    matched in order (the exporter's names can change between versions of it); the operators and shapes must
+    agree, and any other weight (integer shapes and indices) must be equal in all."""
+    from onnx import numpy_helper
+
+    first = graphs[0]
+    operators = [node.op_type for node in first.graph.node]
+    weights = [[numpy_helper.to_array(item) for item in graph.graph.initializer] for graph in graphs]
+    for graph, name, own in zip(graphs[1:], names[1:], weights[1:]):
+        if [node.op_type for node in graph.graph.node] != operators or len(own) != len(weights[0]):
+            raise ThetaSimError(f"{name} is another network than {names[0]} (its operators differ)")
+        for index, (mine, theirs) in enumerate(zip(own, weights[0])):
+            if mine.shape != theirs.shape or mine.dtype != theirs.dtype:
+                raise ThetaSimError(f"{name}'s weight {index} is {mine.dtype} {mine.shape}, {names[0]}'s "
+                                    f"{theirs.dtype} {theirs.shape}: another network")
+            if not np.issubdtype(mine.dtype, np.floating) and not np.array_equal(mine, theirs):
+                raise ThetaSimError(f"{name} differs from {names[0]} in a fixed value (weight {index}): "
+                                    f"another network")
+    mean = type(first)()
+    mean.CopyFrom(first)
+    for index, item in enumerate(mean.graph.initializer):
+        stack = [own[index] for own in weights]
+        if np.issubdtype(stack[0].dtype, np.floating):
+            averaged = np.mean(np.stack(stack).astype(np.float64), axis=0).astype(stack[0].dtype)
+            item.CopyFrom(numpy_helper.from_array(averaged, item.name))
+    return mean
+
+
+def _read_back_difference(path: Path, meta: dict) -> float:
+    """The averaged file read back into torch as the architecture the policy names (onnx_weights), and the largest
+    difference from onnxruntime on random stacks: the check export.py makes on a trained network."""
+    import torch
+
+    from theta_sim.perception.models import AngleClassifier
+    from theta_sim.perception.onnx_weights import load_onnx_weights
+
+    side = meta["crop"]["size"] if meta.get("crop") else None
+    width, height = (side, side) if side else meta["image_size"]
+    model = AngleClassifier(meta["classifier"]["width_mult"], fusion=meta["classifier"].get("fusion", "stack"))
+    inputs = torch.rand(CHECK_INPUTS, 9, height, width, generator=torch.Generator().manual_seed(0))
+    return load_onnx_weights(model, path, inputs)
 
 
 def member_policy(source: Path | str, index: int, out: Path) -> Path:
@@ -219,6 +282,43 @@ def _check(sources: list[Path], target: Path) -> float:
     if difference > TOLERANCE:
         raise ThetaSimError(f"{target}: the merged classifier differs from its members' mean by {difference:g}")
     return difference
+
+
+def _distinct_members(members: list[Path | str], out: Path, what: str) -> list[Path]:
+    """The members' policy folders, two or more, none named twice and none the folder ``out`` to be written."""
+    from theta_sim.perception.policy import resolve_policy
+
+    folders = [resolve_policy(member) for member in members]
+    if len(folders) < 2:
+        raise ThetaSimError(f"{what} needs two or more policies (or --member K to take one out of an ensemble)")
+    if len({folder.resolve() for folder in folders}) < len(folders):
+        raise ThetaSimError("a policy is named twice: its members would not be independent")
+    if any(Path(out).resolve() == folder.resolve() for folder in folders):
+        raise ThetaSimError(f"--out {out} is one of the members; the new policy goes into a folder of its own")
+    _check_new(Path(out))
+    return folders
+
+
+def _compatible_members(folders: list[Path]) -> list[dict]:
+    """The members' policy.json, after checking that one policy can run any of their classifiers: float
+    networks, no ensemble among them, and the first member's segmenter, crop, size, bins and temperature."""
+    metas = [read_policy_json(folder) for folder in folders]
+    base, base_folder = metas[0], folders[0]
+    base_segmenter = _digest(base_folder / base["files"]["segmenter"])
+    for folder, meta in zip(folders, metas):
+        if "ensemble" in meta["classifier"]:
+            raise ThetaSimError(f"{folder} is an ensemble already; name its members instead")
+        if "quantization" in meta:
+            raise ThetaSimError(f"{folder} is an int8 copy; combine float policies, then quantize the result")
+        differing = [key for key in SAME_IN_ALL if meta.get(key) != base.get(key)]
+        differing += [f"classifier {key}" for key in SAME_CLASSIFIER
+                      if meta["classifier"].get(key) != base["classifier"].get(key)]
+        if _digest(folder / meta["files"]["segmenter"]) != base_segmenter:
+            differing.append("segmenter (each classifier learned its own segmenter's masks)")
+        if differing:
+            raise ThetaSimError(f"{folder} and {base_folder} differ in {', '.join(differing)}: one policy cannot "
+                                f"run both classifiers")
+    return metas
 
 
 def _digest(path: Path) -> str:
