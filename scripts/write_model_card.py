@@ -106,8 +106,10 @@ def write_card(args: argparse.Namespace) -> None:
         named = [name if name != meta["name"] else f"an earlier version of {meta['name']}" for name in averaged]
         classifier_words = (f"MobileNetV2 x{meta['classifier']['width_mult']} whose weights are the\n"
                             f"  element-wise mean of {len(averaged)} classifiers' ({'; '.join(named)})")
-        member_note = f" (of {named[0]}, whose records it keeps)"
-        went_on["classifier"] = f", {named[0]}"
+        lineages = meta["classifier"].get("members", [{} for _ in averaged])
+        member_note = f" (of the member {named[0]}, whose records it keeps)"
+        went_on["classifier"] = f", the member {named[0]}" + (
+            f" going on from the policy {lineages[0]['started_from']}" if lineages[0].get("started_from") else "")
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     # a policy trained on from another (a candidate's folder, say) names it as the commands below do
     source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
@@ -119,8 +121,11 @@ def write_card(args: argparse.Namespace) -> None:
             n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
             for n, m in zip(named, members)) + f"\n(how each version was made: {args.history}).")
     if averaged:
-        lineage += (f"\nIts classifier's weights are the element-wise mean (`theta-sim ensemble --average-weights`) "
-                    f"of those of\n{'; '.join(named)}\n(how each version was made: {args.history}).")
+        lineage += ("\nIts classifier's weights are the element-wise mean (`theta-sim ensemble --average-weights`) "
+                    "of those of\n" + ";\n".join(
+                        n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
+                        + (f", taught by the policy {m['taught_by']}" if m.get("taught_by") else "")
+                        for n, m in zip(named, lineages)) + f"\n(how each version was made: {args.history}).")
     if meta["classifier"].get("taught_by"):  # theta-sim train --teacher
         teacher, share = meta["classifier"]["taught_by"], meta["classifier"]["distill"]
         lineage += (f"\nIts classifier learned in part from the classifier of the policy {teacher} (distillation: "

@@ -44,7 +44,9 @@ def test_the_average_holds_the_mean_of_each_weight_and_runs_as_a_policy(lineage,
     meta = json.loads((out / "policy.json").read_text())
     assert meta["name"] == "soup" and meta["classifier"]["averaged_from"] == [parent_policy.name, child_policy.name]
     assert "started_from" not in meta["classifier"] and meta["classifier"]["onnx_vs_torch_max_abs"] < 1e-3
-    assert meta["segmenter"] == json.loads((parent_policy / "policy.json").read_text())["segmenter"]
+    assert [m.get("started_from") for m in meta["classifier"]["members"]] == ["tiny", "parent"]
+    assert meta["segmenter"] == {**json.loads((parent_policy / "policy.json").read_text())["segmenter"],
+                                 "copied_from": "parent"}
     assert (out / "metrics-classifier.json").read_bytes() == (parent_policy / "metrics-classifier.json").read_bytes()
     from theta_sim.twin.cameras import CAMERA_NAMES
 
@@ -88,6 +90,12 @@ def test_other_networks_an_occupied_folder_and_broken_files_are_refused(tiny_pol
     assert _average(parent, lineage[1], "--out", tmp_path / "busy") != 0
     assert "not an empty folder" in capsys.readouterr().err
     assert [p.name for p in (tmp_path / "busy").iterdir()] == ["notes.txt"]
+
+    other = tmp_path / "other-segmenter"
+    shutil.copytree(lineage[1], other)
+    (other / "segmenter.onnx").write_bytes((other / "segmenter.onnx").read_bytes() + b"\0")
+    assert _average(parent, other, "--out", tmp_path / "b") != 0  # it learned another segmenter's masks
+    assert "segmenter" in capsys.readouterr().err
 
     broken = tmp_path / "broken"
     shutil.copytree(lineage[1], broken)

@@ -54,17 +54,20 @@ def test_a_card_names_the_policy_trained_on_from_and_its_held_out_figures(card_w
 
 def test_a_card_names_the_classifiers_averaged_and_the_teacher(card_writer, lineage, tiny_data, tiny_policy,
                                                                tmp_path):
-    soup = tmp_path / "soup"
-    assert main(["ensemble", "--average-weights", str(lineage[0]), str(lineage[1]), "--out", str(soup)]) == 0
-    card = _card(card_writer, soup, tiny_data, tiny_policy, tmp_path)
-    assert "element-wise mean of 2 classifiers' (parent; child)" in card
-    assert "mean (`theta-sim ensemble --average-weights`) of those of\nparent; child" in card
-    assert "teacher" not in card
-
     taught = tmp_path / "taught"
     shutil.copytree(lineage[1], taught)
     meta = json.loads((taught / "policy.json").read_text())
+    meta["name"] = "taught"
     meta["classifier"].update(taught_by="pair", distill=0.5)  # as train --teacher pair --distill 0.5 records it
     (taught / "policy.json").write_text(json.dumps(meta))
     card = _card(card_writer, taught, tiny_data, tiny_policy, tmp_path)
     assert "learned in part from the classifier of the policy pair (distillation: a share\n0.5 of its bin loss" in card
+
+    soup = tmp_path / "soup"
+    assert main(["ensemble", "--average-weights", str(taught), str(lineage[0]), "--out", str(soup)]) == 0
+    card = _card(card_writer, soup, tiny_data, tiny_policy, tmp_path)
+    assert "element-wise mean of 2 classifiers' (taught; parent)" in card
+    # each member's lineage, and no distillation claimed for the average itself: only its first member was taught
+    assert ("mean (`theta-sim ensemble --average-weights`) of those of\ntaught, trained on from the policy parent, "
+            "taught by the policy pair;\nparent, trained on from the policy tiny\n") in card
+    assert "learned in part" not in card

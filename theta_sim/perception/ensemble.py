@@ -9,7 +9,7 @@ policy's output ``logits`` (batch, 15, 10), and each member's own logits stay ou
 policy's file. A policy runs an ensemble as any classifier: it reads the first output.
 
 An average (``average_policy``) costs one classifier run, as any policy; it only means something for versions of one
-lineage, each trained on from another's exported weights (measured on theta-crop: docs/perception.md, "Averages").
+lineage, each trained on from another's exported weights (measured on theta-crop: docs/perception.md, "Ensembles").
 
 Every member must share the policy's segmenter, crop, image size, bins and temperature: each classifier learned
 from that segmenter's masks, cut that way. The new policy keeps the first member's segmenter and settings.
@@ -31,7 +31,9 @@ from theta_sim.perception.policy import POLICY_JSON, read_policy_json
 INPUT, OUTPUT = "views", "logits"  # the classifier's names, as export.py writes them
 SAME_IN_ALL = ("image_size", "bin_edges_deg", "temperature", "hsv_band", "crop")
 SAME_CLASSIFIER = ("arch", "width_mult", "fusion", "trained_on")
-CHECK_INPUTS = 4  # random stacks on which a merged or averaged graph is checked
+CHECK_INPUTS = 4  # random stacks on which the merged graph is checked against its members run alone
+READ_BACK_INPUTS = 8  # random stacks on which an averaged graph, read back into torch, is checked
+LINEAGE = ("started_from", "taught_by", "distill", "member_of")  # how a member's classifier came about
 TRAINING_RECORDS = ("metrics-classifier.json", "curves-classifier.png", "metrics-segmenter.json",
                     "curves-segmenter.png")  # an average keeps its first member's, named as its in the card
 TOLERANCE = 1e-4  # float32 logits of order 10; a mean computed in another order differs by far less
@@ -151,11 +153,15 @@ def average_policy(members: list[Path | str], out: Path) -> Path:
             if source.is_file():
                 shutil.copyfile(source, staging / record)
         write_atomic(staging / "classifier.onnx", mean.SerializeToString())
-        classifier = {key: value for key, value in base["classifier"].items() if key != "started_from"}
+        # the first member's own lineage (started from, taught by) is not the average's: each member's is kept
+        classifier = {key: base["classifier"][key] for key in (*SAME_CLASSIFIER, "crop_masks_from")
+                      if key in base["classifier"]}
         classifier["averaged_from"] = [meta["name"] for meta in metas]
+        classifier["members"] = [{"name": meta["name"], **{key: meta["classifier"][key] for key in LINEAGE
+                                                           if key in meta["classifier"]}} for meta in metas]
         classifier["onnx_vs_torch_max_abs"] = _read_back_difference(staging / "classifier.onnx", base)
         meta = {**base, "name": out.name, "files": {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"},
-                "classifier": classifier}
+                "classifier": classifier, "segmenter": {**base["segmenter"], "copied_from": base["name"]}}
         meta.pop("card", None)  # the card's figures are the first member's, not this network's
         write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
         Policy(staging)
@@ -163,14 +169,15 @@ def average_policy(members: list[Path | str], out: Path) -> Path:
 
 
 def mean_graph(graphs: list, names: list[Path]):
-    """A copy of the first graph with each float weight the mean of that weight over ``graphs``. Weights are
-    matched in order (the exporter's names can change between versions of it); the operators and shapes must
-    agree, and any other weight (integer shapes and indices) must be equal in all."""
+    """A copy of the first graph with each float weight the mean of that weight over ``graphs``: its initializers
+    and the tensors of its Constant nodes (where the exporter keeps some folded weights). Weights are matched in
+    order (the exporter's names can change between versions of it); the operators and shapes must agree, and any
+    other weight (integer shapes and indices) must be equal in all."""
     from onnx import numpy_helper
 
     first = graphs[0]
     operators = [node.op_type for node in first.graph.node]
-    weights = [[numpy_helper.to_array(item) for item in graph.graph.initializer] for graph in graphs]
+    weights = [[numpy_helper.to_array(tensor) for tensor in _weight_tensors(graph)] for graph in graphs]
     for graph, name, own in zip(graphs[1:], names[1:], weights[1:]):
         if [node.op_type for node in graph.graph.node] != operators or len(own) != len(weights[0]):
             raise ThetaSimError(f"{name} is another network than {names[0]} (its operators differ)")
@@ -183,12 +190,19 @@ def mean_graph(graphs: list, names: list[Path]):
                                     f"another network")
     mean = type(first)()
     mean.CopyFrom(first)
-    for index, item in enumerate(mean.graph.initializer):
+    for index, tensor in enumerate(_weight_tensors(mean)):
         stack = [own[index] for own in weights]
         if np.issubdtype(stack[0].dtype, np.floating):
             averaged = np.mean(np.stack(stack).astype(np.float64), axis=0).astype(stack[0].dtype)
-            item.CopyFrom(numpy_helper.from_array(averaged, item.name))
+            tensor.CopyFrom(numpy_helper.from_array(averaged, tensor.name))
     return mean
+
+
+def _weight_tensors(model) -> list:
+    """Every tensor a graph holds, in order: its initializers, then the values of its Constant nodes."""
+    constants = [node.attribute[0].t for node in model.graph.node
+                 if node.op_type == "Constant" and node.attribute and node.attribute[0].HasField("t")]
+    return [*model.graph.initializer, *constants]
 
 
 def _read_back_difference(path: Path, meta: dict) -> float:
@@ -202,7 +216,7 @@ def _read_back_difference(path: Path, meta: dict) -> float:
     side = meta["crop"]["size"] if meta.get("crop") else None
     width, height = (side, side) if side else meta["image_size"]
     model = AngleClassifier(meta["classifier"]["width_mult"], fusion=meta["classifier"].get("fusion", "stack"))
-    inputs = torch.rand(CHECK_INPUTS, 9, height, width, generator=torch.Generator().manual_seed(0))
+    inputs = torch.rand(READ_BACK_INPUTS, 9, height, width, generator=torch.Generator().manual_seed(0))
     return load_onnx_weights(model, path, inputs)
 
 
