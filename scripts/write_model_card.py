@@ -107,9 +107,9 @@ def write_card(args: argparse.Namespace) -> None:
         classifier_words = (f"MobileNetV2 x{meta['classifier']['width_mult']} whose weights are the\n"
                             f"  element-wise mean of {len(averaged)} classifiers' ({'; '.join(named)})")
         lineages = meta["classifier"].get("members", [{} for _ in averaged])
-        member_note = f" (of the member {named[0]}, whose records it keeps)"
-        went_on["classifier"] = f", the member {named[0]}" + (
-            f" going on from the policy {lineages[0]['started_from']}" if lineages[0].get("started_from") else "")
+        member_note = " (its first member's)"
+        went_on["classifier"] = f" of its first member, {named[0]}" + (
+            f", going on from the policy {lineages[0]['started_from']}" if lineages[0].get("started_from") else "")
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     # a policy trained on from another (a candidate's folder, say) names it as the commands below do
     source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
@@ -148,8 +148,8 @@ weights: none can be downloaded on the machine that trained it).{lineage}
 ```
 
 Machine: {platform.processor() or platform.machine()}, 2 CPU cores, no GPU. Training wall time (epochs summed):
-classifier {wall_time['classifier']}, segmenter
-{wall_time['segmenter']}. Last epoch on the validation split
+classifier {wall_time['classifier']},
+segmenter {wall_time['segmenter']}. Last epoch on the validation split
 (one sample in ten of the training roots): classifier{member_note} bin accuracy {last['classifier'].get('val_accuracy', 0):.3f},
 MAE {last['classifier'].get('val_mae_deg', 0):.2f} deg ({masks}); segmenter IoU
 {last['segmenter'].get('val_iou', 0):.3f}. Curves: `curves-classifier.png`, `curves-segmenter.png`.
