@@ -116,3 +116,18 @@ def lineage(tiny_policy, train_classifier, tmp_path_factory):
     folder = tmp_path_factory.mktemp("lineage")
     parent = train_classifier(tiny_policy, folder / "parent")
     return parent, train_classifier(parent, folder / "child")
+
+
+@pytest.fixture(scope="session")
+def load_script():
+    """load_script(name): the module scripts/<name>.py (scripts/ is not a package: loaded from its file)."""
+    import importlib.util
+
+    scripts = Path(__file__).resolve().parents[1] / "scripts"
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, scripts / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    return load

@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
 from theta_sim.dataset.layout import KEYPOINT_COLUMNS, KEYPOINTS_CSV
 from theta_sim.errors import ThetaSimError
 from theta_sim.joints import JOINT_NAMES
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_error_by_visibility_counts_the_views_that_see_what_each_joint_moves(tmp_path):
-    script = _script("error_by_visibility")
+def test_error_by_visibility_counts_the_views_that_see_what_each_joint_moves(load_script, tmp_path):
+    script = load_script("error_by_visibility")
     seen = {"front_index_finger_dip_visible", "left_index_finger_dip_visible", "right_index_finger_dip_visible",
             "front_thumb_tip_visible", "right_pinky_pip_visible",
             "front_index_finger_pip_visible"}  # the index PIP keypoint: what the index MCP moves
@@ -40,14 +28,15 @@ def test_error_by_visibility_counts_the_views_that_see_what_each_joint_moves(tmp
         script.views_seeing(tmp_path / "missing")
 
 
-def test_crop_margins_scores_the_policys_own_margin_as_the_pipeline_does(tiny_data, monkeypatch, capsys):
+def test_crop_margins_scores_the_policys_own_margin_as_the_pipeline_does(load_script, tiny_data, monkeypatch,
+                                                                         capsys):
     import numpy as np
 
     from theta_sim.dataset.labels import load_labels
     from theta_sim.perception.evaluate import read_views
     from theta_sim.perception.policy import Policy
 
-    script = _script("crop_margins")
+    script = load_script("crop_margins")
     monkeypatch.setattr("sys.argv", ["crop_margins.py", str(tiny_data), "--margins", "1.3", "--max-samples", "3"])
     assert script.main() == 0
     lines = capsys.readouterr().out.splitlines()
@@ -59,17 +48,17 @@ def test_crop_margins_scores_the_policys_own_margin_as_the_pipeline_does(tiny_da
     assert [line.split(",")[0] for line in lines[3:]] == [f"margins {policy.crop.margin:g} + 1.3"] * 2
 
 
-def test_crop_margins_refuses_a_policy_without_a_crop(tiny_policy, monkeypatch, capsys):
-    script = _script("crop_margins")
+def test_crop_margins_refuses_a_policy_without_a_crop(load_script, tiny_policy, monkeypatch, capsys):
+    script = load_script("crop_margins")
     monkeypatch.setattr("sys.argv", ["crop_margins.py", str(tiny_policy.parent), "--policy", str(tiny_policy)])
     assert script.main() == 2
     assert "not hand crops" in capsys.readouterr().err
 
 
-def test_keypoint_ceiling_recovers_a_camera_and_a_point_exactly():
+def test_keypoint_ceiling_recovers_a_camera_and_a_point_exactly(load_script):
     import numpy as np
 
-    script = _script("keypoint_ceiling")
+    script = load_script("keypoint_ceiling")
     rng = np.random.default_rng(0)
     # a camera 0.5 m out along x looking back at the origin: focal 300 px, principal point (160, 120)
     rotation = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # rows: image right, down, forward
@@ -91,9 +80,9 @@ def test_keypoint_ceiling_recovers_a_camera_and_a_point_exactly():
     assert np.allclose(point, points[3], atol=1e-9)
 
 
-def test_keypoint_ceiling_gives_back_the_labels_without_noise_and_loses_them_with_it(tiny_data, monkeypatch,
-                                                                                    capsys):
-    script = _script("keypoint_ceiling")
+def test_keypoint_ceiling_gives_back_the_labels_without_noise_and_loses_them_with_it(load_script, tiny_data,
+                                                                                     monkeypatch, capsys):
+    script = load_script("keypoint_ceiling")
     monkeypatch.setattr("sys.argv", ["keypoint_ceiling.py", str(tiny_data), "--noise", "0", "2"])
     assert script.main() == 0
     table = [[c.strip() for c in line.strip("|").split("|")] for line in capsys.readouterr().out.splitlines()[3:]]

@@ -4,7 +4,6 @@ policy, averaged from several, taught by one) and holds the held-out figures it 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -13,19 +12,9 @@ import pytest
 
 from theta_sim.cli import main
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
-def card_writer():
-    return _script("write_model_card")
+def card_writer(load_script):
+    return load_script("write_model_card")
 
 
 def _card(card_writer, policy: Path, tiny_data: Path, tiny_policy: Path, tmp_path: Path) -> str:
