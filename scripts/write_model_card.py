@@ -87,45 +87,41 @@ def write_card(args: argparse.Namespace) -> None:
     export_words = f"classifier\n  {meta['classifier'].get('onnx_vs_torch_max_abs', 0):.2g}"
     member_note = ""
     ensemble = meta["classifier"].get("ensemble")
-    if ensemble:  # theta-sim ensemble: the curves and metrics copied in are its first member's
-        members = ensemble["members"]
+    averaged = meta["classifier"].get("averaged_from")
+    if ensemble:  # theta-sim ensemble: each member's lineage is kept in policy.json
+        lineages = ensemble["members"]
+    elif averaged:  # theta-sim ensemble --average-weights (older averages kept only the names)
+        lineages = meta["classifier"].get("members", [{"name": name} for name in averaged])
+    if ensemble or averaged:  # the curves and metrics copied in are the first member's
         named = [m["name"] if m["name"] != meta["name"] else f"an earlier version of {meta['name']}"
-                 for m in members]
-        classifier_words = (f"the mean of {len(members)} MobileNetV2 x{meta['classifier']['width_mult']}\n"
+                 for m in lineages]
+        first = lineages[0]
+        went_on["classifier"] = f" of its first member, {named[0]}" + (
+            f", going on from the policy {first['started_from']}" if first.get("started_from") else "")
+        member_note = " (its first member's)"
+    if ensemble:
+        classifier_words = (f"the mean of {len(named)} MobileNetV2 x{meta['classifier']['width_mult']}\n"
                             f"  classifiers' bin logits ({'; '.join(named)})")
         export_words = ("classifiers\n  " + ", ".join(f"{n} {m.get('onnx_vs_torch_max_abs', 0):.2g}"
-                                                    for n, m in zip(named, members))
+                                                    for n, m in zip(named, lineages))
                         + f"\n  (their mean, one graph, against the members run alone: "
                           f"{ensemble['vs_members_max_abs']:.2g})")
-        first = members[0]
-        member_note = f" (the member {first['name']})"
-        went_on["classifier"] = f", the member {first['name']}" + (
-            f" going on from the policy {first['started_from']}" if first.get("started_from") else "")
-    averaged = meta["classifier"].get("averaged_from")
-    if averaged:  # theta-sim ensemble --average-weights: the curves and metrics copied in are the first member's
-        named = [name if name != meta["name"] else f"an earlier version of {meta['name']}" for name in averaged]
+    elif averaged:
         classifier_words = (f"MobileNetV2 x{meta['classifier']['width_mult']} whose weights are the\n"
-                            f"  element-wise mean of {len(averaged)} classifiers' ({'; '.join(named)})")
-        lineages = meta["classifier"].get("members", [{} for _ in averaged])
-        member_note = " (its first member's)"
-        went_on["classifier"] = f" of its first member, {named[0]}" + (
-            f", going on from the policy {lineages[0]['started_from']}" if lineages[0].get("started_from") else "")
+                            f"  element-wise mean of {len(named)} classifiers' ({'; '.join(named)})")
     # the card's notes tell how the starting policy was made, from scratch or itself trained on from another
     # a policy trained on from another (a candidate's folder, say) names it as the commands below do
     source = {m: f"an earlier version of the policy {policy}'s {m}" if policy == meta["name"] else
               f"the {m} of the policy {policy} (made by the commands below)" for m, policy in started_from.items()}
     lineage = "".join(f"\nIts {m} was trained on from {source[m]}\n(how each "
                       f"version was made: {args.history})." for m, policy in started_from.items() if policy)
-    if ensemble:
-        lineage += ("\nIts classifier is an ensemble (`theta-sim ensemble`) of\n" + ";\n".join(
+    if ensemble or averaged:
+        how = (" is an ensemble (`theta-sim ensemble`) of" if ensemble else "'s weights are the element-wise mean "
+               "(`theta-sim ensemble --average-weights`) of those of")
+        lineage += (f"\nIts classifier{how}\n" + ";\n".join(
             n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
-            for n, m in zip(named, members)) + f"\n(how each version was made: {args.history}).")
-    if averaged:
-        lineage += ("\nIts classifier's weights are the element-wise mean (`theta-sim ensemble --average-weights`) "
-                    "of those of\n" + ";\n".join(
-                        n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
-                        + (f", taught by the policy {m['taught_by']}" if m.get("taught_by") else "")
-                        for n, m in zip(named, lineages)) + f"\n(how each version was made: {args.history}).")
+            + (f", taught by the policy {m['taught_by']}" if m.get("taught_by") else "")
+            for n, m in zip(named, lineages)) + f"\n(how each version was made: {args.history}).")
     if meta["classifier"].get("taught_by"):  # theta-sim train --teacher
         teacher, share = meta["classifier"]["taught_by"], meta["classifier"]["distill"]
         lineage += (f"\nIts classifier learned in part from the classifier of the policy {teacher} (distillation: "

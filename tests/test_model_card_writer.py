@@ -60,3 +60,15 @@ def test_a_card_names_the_classifiers_averaged_and_the_teacher(card_writer, line
     assert ("mean (`theta-sim ensemble --average-weights`) of those of\ntaught, trained on from the policy parent, "
             "taught by the policy pair;\nparent, trained on from the policy tiny\n") in card
     assert "learned in part" not in card
+
+
+def test_an_ensemble_card_names_its_members_lineage_as_an_average_does(card_writer, lineage, tiny_data, tiny_policy,
+                                                                       tmp_path):
+    pair = tmp_path / "pair"
+    assert main(["ensemble", str(lineage[1]), str(lineage[0]), "--out", str(pair)]) == 0
+    card = _card(card_writer, pair, tiny_data, tiny_policy, tmp_path)
+    assert "the mean of 2 MobileNetV2" in card and "classifiers' bin logits (child; parent)" in card
+    assert ("is an ensemble (`theta-sim ensemble`) of\nchild, trained on from the policy parent;\n"
+            "parent, trained on from the policy tiny\n") in card
+    # the curves and the wall time are the first member's, said so on the card
+    assert "of its first member, child, going on from the policy parent" in card

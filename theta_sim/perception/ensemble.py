@@ -35,7 +35,7 @@ CHECK_INPUTS = 4  # random stacks on which the merged graph is checked against i
 READ_BACK_INPUTS = 8  # random stacks on which an averaged graph, read back into torch, is checked
 LINEAGE = ("started_from", "taught_by", "distill", "member_of")  # how a member's classifier came about
 TRAINING_RECORDS = ("metrics-classifier.json", "curves-classifier.png", "metrics-segmenter.json",
-                    "curves-segmenter.png")  # an average keeps its first member's, named as its in the card
+                    "curves-segmenter.png")  # an ensemble or average keeps its first member's, named so on its card
 TOLERANCE = 1e-4  # float32 logits of order 10; a mean computed in another order differs by far less
 
 
@@ -113,7 +113,7 @@ def ensemble_policy(members: list[Path], out: Path) -> Path:
     base, base_folder = metas[0], folders[0]
     with staged_folder(out, last=POLICY_JSON) as staging:
         files = {"segmenter": "segmenter.onnx", "classifier": "classifier.onnx"}
-        shutil.copyfile(base_folder / base["files"]["segmenter"], staging / files["segmenter"])
+        _copy_first_members_files(base_folder, base, staging)
         difference = merge_classifiers([folder / meta["files"]["classifier"] for folder, meta in zip(folders, metas)],
                                        staging / files["classifier"])
         classifier = {key: base["classifier"][key] for key in SAME_CLASSIFIER if key in base["classifier"]}
@@ -148,10 +148,7 @@ def average_policy(members: list[Path | str], out: Path) -> Path:
     sources = [folder / meta["files"]["classifier"] for folder, meta in zip(folders, metas)]
     mean = mean_graph([_load(path) for path in sources], sources)
     with staged_folder(out, last=POLICY_JSON) as staging:
-        for record in ("segmenter.onnx", *TRAINING_RECORDS):
-            source = base_folder / (base["files"]["segmenter"] if record == "segmenter.onnx" else record)
-            if source.is_file():
-                shutil.copyfile(source, staging / record)
+        _copy_first_members_files(base_folder, base, staging)
         write_atomic(staging / "classifier.onnx", mean.SerializeToString())
         # the first member's own lineage (started from, taught by) is not the average's: each member's is kept
         classifier = {key: base["classifier"][key] for key in (*SAME_CLASSIFIER, "crop_masks_from")
@@ -166,6 +163,15 @@ def average_policy(members: list[Path | str], out: Path) -> Path:
         write_atomic(staging / POLICY_JSON, (json.dumps(meta, indent=2) + "\n").encode())
         Policy(staging)
     return out
+
+
+def _copy_first_members_files(folder: Path, meta: dict, staging: Path) -> None:
+    """Copy the segmenter and the training records (curves, per-epoch metrics) of the first member, whose
+    segmenter the new policy runs and whose training its card describes."""
+    shutil.copyfile(folder / meta["files"]["segmenter"], staging / "segmenter.onnx")
+    for record in TRAINING_RECORDS:
+        if (folder / record).is_file():
+            shutil.copyfile(folder / record, staging / record)
 
 
 def mean_graph(graphs: list, names: list[Path]):
