@@ -121,6 +121,7 @@ def write_card(args: argparse.Namespace) -> None:
         lineage += (f"\nIts classifier{how}\n" + ";\n".join(
             n + (f", trained on from the policy {m['started_from']}" if m.get("started_from") else "")
             + (f", taught by the policy {m['taught_by']}" if m.get("taught_by") else "")
+            + (f", itself the mean of the weights of {', '.join(m['averaged_from'])}" if m.get("averaged_from") else "")
             for n, m in zip(named, lineages)) + f"\n(how each version was made: {args.history}).")
     if meta["classifier"].get("taught_by"):  # theta-sim train --teacher
         teacher, share = meta["classifier"]["taught_by"], meta["classifier"]["distill"]

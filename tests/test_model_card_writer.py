@@ -61,6 +61,12 @@ def test_a_card_names_the_classifiers_averaged_and_the_teacher(card_writer, line
             "taught by the policy pair;\nparent, trained on from the policy tiny\n") in card
     assert "learned in part" not in card
 
+    # an average of an average says what the inner one was made of
+    nested = tmp_path / "nested"
+    assert main(["ensemble", "--average-weights", str(soup), str(lineage[1]), "--out", str(nested)]) == 0
+    card = _card(card_writer, nested, tiny_data, tiny_policy, tmp_path)
+    assert "of those of\nsoup, itself the mean of the weights of taught, parent;\nchild, trained on from" in card
+
 
 def test_an_ensemble_card_names_its_members_lineage_as_an_average_does(card_writer, lineage, tiny_data, tiny_policy,
                                                                        tmp_path):

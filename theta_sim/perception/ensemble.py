@@ -33,7 +33,8 @@ SAME_IN_ALL = ("image_size", "bin_edges_deg", "temperature", "hsv_band", "crop")
 SAME_CLASSIFIER = ("arch", "width_mult", "fusion", "trained_on")
 CHECK_INPUTS = 4  # random stacks on which the merged graph is checked against its members run alone
 READ_BACK_INPUTS = 8  # random stacks on which an averaged graph, read back into torch, is checked
-LINEAGE = ("started_from", "taught_by", "distill", "member_of")  # how a member's classifier came about
+LINEAGE = ("started_from", "taught_by", "distill", "member_of",  # how a member's classifier came about
+           "averaged_from")  # a member that is itself an average
 TRAINING_RECORDS = ("metrics-classifier.json", "curves-classifier.png", "metrics-segmenter.json",
                     "curves-segmenter.png")  # an ensemble or average keeps its first member's, named so on its card
 TOLERANCE = 1e-4  # float32 logits of order 10; a mean computed in another order differs by far less
