@@ -727,7 +727,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "or of their weights)",
         description="Write a policy whose classifier is the mean of the bin logits of several policies' "
                     "classifiers, as one ONNX file; the members must share the segmenter, crop, image size, bins "
-                    "and temperature (the first member's are kept). It costs one classifier run per member. With "
+                    "and temperature (the first member's are kept, with its training curves and metrics). It costs "
+                    "one classifier run per member. With "
                     "--average-weights, write one classifier whose every weight is the mean of the members' instead "
                     "(one run, as any policy); that only means something for versions of one lineage, each trained "
                     "on from another with `theta-sim train --init-from`. With --member K, write member K of an "
