@@ -28,7 +28,7 @@ from theta_sim.gestures import jitter_band, load_gestures
 from theta_sim.joints import JOINT_NAMES, angle_to_bin
 from theta_sim.perception.bins import expected_angles, predicted_bins
 from theta_sim.perception.policy import Policy, classifier_views
-from theta_sim.perception.train import is_validation
+from theta_sim.perception.training_data import is_validation
 from theta_sim.perception.views import stack_views
 from theta_sim.twin.cameras import CAMERA_NAMES
 

@@ -87,7 +87,7 @@ def test_the_heatmap_read_out_has_a_map_per_view_and_keypoint_and_learns(fusion)
 
 
 def test_keypoint_pixels_are_read_per_view_in_label_order(tiny_data):
-    from theta_sim.perception.train import keypoint_pixels
+    from theta_sim.perception.training_data import keypoint_pixels
 
     with open(tiny_data / "keypoints.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
@@ -117,7 +117,8 @@ def test_the_crop_boxes_are_the_boxes_the_views_were_cut_with(tiny_data):
 
     from theta_sim.dataset.labels import load_labels
     from theta_sim.perception.crop import HandCrop
-    from theta_sim.perception.train import TrainConfig, load_crop_arrays
+    from theta_sim.perception.train import TrainConfig
+    from theta_sim.perception.training_data import load_crop_arrays
 
     config = TrainConfig(crop_size=32, max_samples=3)  # ground-truth masks
     views, _, _, _, boxes = load_crop_arrays([tiny_data], config, progress=False, workers=1)

@@ -267,7 +267,8 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
 
     from theta_sim.dataset.labels import load_labels
     from theta_sim.perception.policy import Policy
-    from theta_sim.perception.train import TrainConfig, load_crop_arrays
+    from theta_sim.perception.train import TrainConfig
+    from theta_sim.perception.training_data import load_crop_arrays
 
     out = tmp_path / "cropped"
     argv = ["train", "--data", str(tiny_data), "--out", str(out), "--model", "classifier", "--crop", "32",
@@ -295,7 +296,7 @@ def test_a_cropping_classifier_learns_the_masks_its_segmenter_will_feed_it(tiny_
 
 def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tiny_data, tiny_policy, tmp_path,
                                                                                monkeypatch):
-    from theta_sim.perception import train
+    from theta_sim.perception import train, training_data
 
     other = tmp_path / "other"  # the same images, its samples in reverse order: a root mixed up shows
     shutil.copytree(tiny_data, other)
@@ -307,10 +308,10 @@ def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tin
     cache = tmp_path / "cache"
 
     def uncached(roots, run_config=config):
-        return train.load_crop_arrays(roots, run_config, progress=False, workers=1)
+        return training_data.load_crop_arrays(roots, run_config, progress=False, workers=1)
 
     def cached(roots, run_config=config):
-        return train.load_crop_arrays(roots, run_config, progress=False, workers=1, cache=cache)
+        return training_data.load_crop_arrays(roots, run_config, progress=False, workers=1, cache=cache)
 
     def same(got, expected):
         return all(np.array_equal(a, b) for a, b in zip(got, expected) if a is not None)  # masks: None
@@ -322,8 +323,8 @@ def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tin
     fresh = cached([tiny_data])
     assert len(list(cache.glob("crops-*.npy"))) == 2  # the views and the boxes of one root
     cut = []
-    real_cut = train._cut_crops
-    monkeypatch.setattr(train, "_cut_crops", lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
+    real_cut = training_data._cut_crops
+    monkeypatch.setattr(training_data, "_cut_crops", lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
     both = cached([tiny_data, other])
     assert cut == [1] and len(list(cache.glob("crops-*.npy"))) == 4  # only the new root was cut
     assert len(fresh[0]) == count
@@ -351,7 +352,7 @@ def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tin
 def test_keypoint_targets_are_each_samples_keypoints_relative_to_its_wrist(tiny_data, tmp_path):
     import csv
 
-    from theta_sim.perception.train import keypoint_targets
+    from theta_sim.perception.training_data import keypoint_targets
 
     with open(tiny_data / "keypoints.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))

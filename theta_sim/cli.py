@@ -253,7 +253,8 @@ def cmd_dataset_preview(args) -> None:
 def cmd_train(args) -> None:
     from theta_sim.perception.export import write_policy
     from theta_sim.perception.policy import resolve_policy
-    from theta_sim.perception.train import TrainConfig, load_arrays, train
+    from theta_sim.perception.train import TrainConfig, train
+    from theta_sim.perception.training_data import load_arrays
 
     size = parse_size(args.size)
     models = ("segmenter", "classifier") if args.model == "both" else (args.model,)
@@ -266,7 +267,7 @@ def cmd_train(args) -> None:
     elif args.crop and args.model == "both":
         crop_masks = str(args.out / "checkpoint-segmenter.pt")
     if args.keypoint_loss and "classifier" in models and not args.crop:
-        from theta_sim.perception.train import keypoint_targets
+        from theta_sim.perception.training_data import keypoint_targets
 
         # whole views are loaded here, before train() reads the keypoints: a root without them fails now instead
         keypoint_targets(args.data, args.max_samples)
