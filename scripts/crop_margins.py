@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import theta_sim  # noqa: F401  (MUJOCO_GL default, thread settings)
-from theta_sim.cli import at_least_one
+from theta_sim.arguments import at_least_one
 from theta_sim.dataset.labels import load_labels, sample_kinds
 from theta_sim.errors import ThetaSimError, exit_status
 from theta_sim.joints import NUM_BINS, NUM_JOINTS

@@ -1,4 +1,5 @@
-"""``theta-sim teleop``: the THETA loop from a frame source into a hand backend."""
+"""``theta-sim teleop``, ``replay``, ``demo`` and ``capture``: the THETA loop from a frame source into a hand backend,
+playing pose sequences, the demo and recording real datasets."""
 
 from __future__ import annotations
 
@@ -95,7 +96,8 @@ def add_replay_parser(sub) -> None:
 
 
 def cmd_replay(args) -> None:
-    from theta_sim.cli import create_backend, parse_size
+    from theta_sim.arguments import parse_size
+    from theta_sim.cli import create_backend
     from theta_sim.loop.replay import replay
     from theta_sim.loop.sequence import read_sequence
 
@@ -171,7 +173,7 @@ def add_capture_parser(sub) -> None:
 
 
 def cmd_capture(args) -> None:
-    from theta_sim.cli import parse_size
+    from theta_sim.arguments import parse_size
     from theta_sim.gestures import GESTURE_CSV, load_gestures
     from theta_sim.loop.capture import capture_dataset
     from theta_sim.loop.sources import WebcamSource
@@ -196,7 +198,7 @@ def _devices(text: str) -> list:
 
 
 def _source(args):
-    from theta_sim.cli import parse_size
+    from theta_sim.arguments import parse_size
     from theta_sim.loop.sources import SimSource, VideoSource, WebcamSource
 
     if args.source == "sim":
