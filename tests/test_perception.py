@@ -324,7 +324,8 @@ def test_the_crop_cache_keeps_each_root_so_adding_a_root_cuts_only_that_root(tin
     assert len(list(cache.glob("crops-*.npy"))) == 2  # the views and the boxes of one root
     cut = []
     real_cut = training_data._cut_crops
-    monkeypatch.setattr(training_data, "_cut_crops", lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
+    monkeypatch.setattr(training_data, "_cut_crops",
+                        lambda to_cut, *rest: (cut.append(len(to_cut)), real_cut(to_cut, *rest)))
     both = cached([tiny_data, other])
     assert cut == [1] and len(list(cache.glob("crops-*.npy"))) == 4  # only the new root was cut
     assert len(fresh[0]) == count

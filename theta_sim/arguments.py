@@ -1,5 +1,5 @@
-"""Parsers of command-line values shared by theta-sim's commands and scripts/: image sizes, shards, counts. A bad
-value is one clear line (CommandError, or argparse's own message), never a traceback."""
+"""Parsers of command-line values that several commands and scripts/ share: image sizes, counts. A bad value is
+one clear line (CommandError, or argparse's own message), never a traceback."""
 
 from __future__ import annotations
 
@@ -17,17 +17,6 @@ def parse_size(text: str) -> tuple[int, int]:
     if not (16 <= width <= 1920 and 16 <= height <= 1080):
         raise CommandError(f"--size {text}: width and height must lie in 16..1920 and 16..1080")
     return width, height
-
-
-def parse_shard(text: str) -> tuple[int, int]:
-    """(part, parts) of an I/N shard such as 0/4."""
-    try:
-        part, parts = (int(v) for v in text.split("/"))
-    except ValueError:
-        raise CommandError(f"--shard must look like I/N (e.g. 0/4), got {text!r}") from None
-    if not (parts >= 1 and 0 <= part < parts):
-        raise CommandError(f"--shard {text}: need 0 <= I < N")
-    return part, parts
 
 
 def at_least_one(text: str) -> int:

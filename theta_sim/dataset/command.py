@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from theta_sim.arguments import parse_shard, parse_size
+from theta_sim.arguments import parse_size
 from theta_sim.errors import CommandError, ThetaSimError
 from theta_sim.posing import DEFAULT_SETTLE_S
 
@@ -87,7 +87,6 @@ def add_dataset_parsers(sub) -> None:
     preview.set_defaults(run=cmd_dataset_preview)
 
 
-
 def cmd_render(args) -> None:
     from theta_sim.dataset.render_job import RenderSpec, render_dataset, software_versions
     from theta_sim.gestures import GESTURE_CSV, load_gestures
@@ -123,7 +122,7 @@ def cmd_render(args) -> None:
                       settle_s=0.0 if operator else (DEFAULT_SETTLE_S if args.settle is None else args.settle),
                       randomization=config.to_dict(), software=software_versions(), hand=args.hand,
                       variation=variation)
-    complete = render_dataset(args.out, spec, args.workers, parse_shard(args.shard), progress=not args.quiet)
+    complete = render_dataset(args.out, spec, args.workers, _parse_shard(args.shard), progress=not args.quiet)
     if complete:
         print(f"dataset complete: {args.out}")
     else:
@@ -154,3 +153,14 @@ def cmd_dataset_preview(args) -> None:
 
     path = preview_dataset(args.dir, args.png, args.samples, seed=args.seed, keypoints=not args.no_keypoints)
     print(f"wrote {path}")
+
+
+def _parse_shard(text: str) -> tuple[int, int]:
+    """(part, parts) of an I/N shard such as 0/4."""
+    try:
+        part, parts = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise CommandError(f"--shard must look like I/N (e.g. 0/4), got {text!r}") from None
+    if not (parts >= 1 and 0 <= part < parts):
+        raise CommandError(f"--shard {text}: need 0 <= I < N")
+    return part, parts

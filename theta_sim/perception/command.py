@@ -155,7 +155,6 @@ def add_perception_parsers(sub) -> None:
     ensemble.set_defaults(run=cmd_ensemble)
 
 
-
 def cmd_train(args) -> None:
     from theta_sim.perception.export import write_policy
     from theta_sim.perception.policy import resolve_policy

@@ -8,8 +8,9 @@ pixels, and makes the input independent of where the hand is and of the subject'
 
 The box is square in the camera's own pixels: a view of any size shows a frame of ``frame_aspect`` (the rig's and the
 paper's webcams are 640x480), so a 224x224 view, squeezed horizontally, gets a box 0.75 as wide as tall and its cut
-looks like a 640x480 one's. Training (theta_sim.perception.train) and live inference (theta_sim.perception.policy)
-both crop with :meth:`HandCrop.cut_upscaled` (through ``policy.classifier_views``).
+looks like a 640x480 one's. Training (theta_sim.perception.training_data) and live inference
+(theta_sim.perception.policy) both crop with :meth:`HandCrop.cut_upscaled_with_box` (through
+``policy.classifier_crops_with_boxes``).
 """
 
 from __future__ import annotations

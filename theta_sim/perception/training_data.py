@@ -1,6 +1,6 @@
 """The training samples in memory: whole views and masks, or views already masked and cut around the hand (the
-cut views kept in a cache so a resumed run does not cut them again), with the validation split and the keypoint
-targets, for theta_sim.perception.train. Decoding once keeps a small CPU's epochs fast."""
+cut views kept in a cache so a resumed run does not cut them again), the validation split and the keypoint targets.
+theta_sim.perception.train learns from them; `theta-sim train` and scripts/ read them too."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from theta_sim.errors import ThetaSimError
@@ -57,6 +56,8 @@ _worker_segmenter = None  # per worker process of load_crop_arrays: the HandSegm
 
 def _init_crop_worker(segmenter: tuple | None) -> None:
     global _worker_segmenter
+    import torch
+
     torch.set_num_threads(1)
     if segmenter is not None:
         from theta_sim.perception.hsv import HsvBand
